@@ -1,0 +1,45 @@
+"""The controller interface: measurements and the nominal model in, commands out.
+
+A controller is built from a ``Belief`` alone and then called with encoder
+readings and the visual samples delivered since its last call. It never
+receives the plant, the true scenario or the true cameras; ``ncsm.sim`` is the
+only place where truth and belief meet, and it passes only these values.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+from ncsm.belief import Belief
+from ncsm.sensors.vision import Encoders, VisualSample
+
+
+@dataclass(frozen=True)
+class Command:
+    """What the controller asks of the drives until its next call.
+
+    wheel_rates: (left, right) rad/s, tracked by the wheel-rate loops.
+    theta3_ref, theta3_rate_ref: the arm reference θ3_r at time ``t`` and its
+    rate; the drives follow θ3_r(t) = theta3_ref + theta3_rate_ref·(t' − t)
+    until the next command, so a smooth plan stays smooth between calls.
+    status: None while running; otherwise the controller's own verdict
+    ("engaged", "lost-target", "aborted", "finished"), which ends the run.
+    phase: a short label for plots and records.
+    """
+
+    t: float
+    wheel_rates: tuple[float, float]
+    theta3_ref: float
+    theta3_rate_ref: float
+    status: str | None = None
+    phase: str = ""
+
+
+class Controller(Protocol):
+    """A control strategy. Construct with ``(belief)``; then call ``update`` repeatedly."""
+
+    def update(self, t: float, encoders: Encoders, samples: Sequence[VisualSample]) -> Command:
+        """Return the command at time t (s) from the latest encoders and newly delivered samples."""
+        ...

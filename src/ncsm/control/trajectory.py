@@ -1,0 +1,70 @@
+"""Smooth joint reference trajectories θ3_r(t) and their on-line upgrade (paper §3).
+
+A plan is a quintic in time from a start state (θ, θ̇, θ̈) to a goal at rest.
+When new visual information changes the goal, ``Quintic.replan`` starts a new
+quintic from the *current reference state* of the old one, so θ3_r, its rate
+and its acceleration stay continuous through every upgrade.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Quintic:
+    """θ(t) = Σ a_k τ^k, τ = t − t0 ∈ [0, T]; held at the goal after T."""
+
+    t0: float
+    T: float
+    a: tuple[float, float, float, float, float, float]
+
+    @classmethod
+    def between(cls, t0: float, T: float, q0: float, v0: float, acc0: float, q1: float) -> Quintic:
+        """From (q0, v0, acc0) at t0 to (q1, 0, 0) at t0 + T (T > 0)."""
+        h = q1 - q0
+        a3 = (20 * h - (12 * v0) * T - (3 * acc0) * T**2) / (2 * T**3)
+        a4 = (-30 * h + (16 * v0) * T + (3 * acc0) * T**2) / (2 * T**4)
+        a5 = (12 * h - (6 * v0) * T - acc0 * T**2) / (2 * T**5)
+        return cls(t0, T, (q0, v0, 0.5 * acc0, a3, a4, a5))
+
+    @classmethod
+    def hold(cls, t0: float, q: float) -> Quintic:
+        """Stay at q."""
+        return cls(t0, 0.0, (q, 0.0, 0.0, 0.0, 0.0, 0.0))
+
+    @property
+    def goal(self) -> float:
+        return self.evaluate(self.t0 + self.T)[0]
+
+    def evaluate(self, t: float) -> tuple[float, float, float]:
+        """(θ, θ̇, θ̈) at time t (clamped to the plan's interval)."""
+        tau = min(max(t - self.t0, 0.0), self.T)
+        a0, a1, a2, a3, a4, a5 = self.a
+        q = a0 + tau * (a1 + tau * (a2 + tau * (a3 + tau * (a4 + tau * a5))))
+        v = a1 + tau * (2 * a2 + tau * (3 * a3 + tau * (4 * a4 + tau * 5 * a5)))
+        acc = 2 * a2 + tau * (6 * a3 + tau * (12 * a4 + tau * 20 * a5))
+        return q, v, acc
+
+    def done(self, t: float) -> bool:
+        return t >= self.t0 + self.T
+
+    def replan(self, t: float, goal: float, min_duration: float, max_rate: float) -> Quintic:
+        """A new plan from this plan's state at t to ``goal``, continuous to the second derivative.
+
+        The duration keeps the remaining time of the old plan but is at least
+        ``min_duration`` and long enough that the peak rate stays below
+        ``max_rate`` (a rest-to-rest quintic peaks at 1.875·|Δθ|/T).
+        """
+        q, v, acc = self.evaluate(t)
+        remaining = max(self.t0 + self.T - t, 0.0)
+        T = max(remaining, min_duration, 1.875 * abs(goal - q) / max_rate + abs(v) / max_rate)
+        return Quintic.between(t, T, q, v, acc, goal)
+
+
+def peak_rate(plan: Quintic, n: int = 201) -> float:
+    """Largest |θ̇| along the plan (sampled), rad/s."""
+    ts = plan.t0 + np.linspace(0.0, plan.T, n)
+    return max(abs(plan.evaluate(float(t))[1]) for t in ts)

@@ -1,0 +1,80 @@
+"""Pure kinematics of the cart and the arm, shared by truth (plant) and belief (controllers).
+
+Cart (paper §4, nonholonomic constraints; wheel 1 left, wheel 2 right):
+    ẋ = r cos φ (θ̇1 + θ̇2)/2,   ẏ = r sin φ (θ̇1 + θ̇2)/2,   φ̇ = −(r/b)(θ̇1 − θ̇2).
+Arm: a link rotating about the y_K axis through ``pivot``; θ3 = 0 points along
++x_K, positive θ3 raises the tip. Link frame L: x along the link, y = y_K,
+z perpendicular in the mid-plane (up at θ3 = 0).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Array = NDArray[np.float64]
+
+
+def body_rates(theta_dot: ArrayLike, r: float, b: float) -> tuple[Array, Array]:
+    """Forward speed v (m/s) and yaw rate ω (rad/s) from wheel rates (..., 2) in rad/s."""
+    w = np.asarray(theta_dot, dtype=float)
+    return r * 0.5 * (w[..., 0] + w[..., 1]), -(r / b) * (w[..., 0] - w[..., 1])
+
+
+def wheel_rates(v: ArrayLike, omega: ArrayLike, r: float, b: float) -> Array:
+    """Wheel rates (..., 2) in rad/s for forward speed v and yaw rate ω; inverse of body_rates."""
+    v, omega = np.asarray(v, dtype=float), np.asarray(omega, dtype=float)
+    return np.stack([(v - 0.5 * b * omega) / r, (v + 0.5 * b * omega) / r], axis=-1)
+
+
+def pose_derivative(pose: ArrayLike, theta_dot: ArrayLike, r: float, b: float) -> Array:
+    """(ẋ, ẏ, φ̇) in W of a cart at ``pose`` (x, y, φ) with wheel rates θ̇ (rad/s)."""
+    pose = np.asarray(pose, dtype=float)
+    v, omega = body_rates(theta_dot, r, b)
+    return np.stack([v * np.cos(pose[..., 2]), v * np.sin(pose[..., 2]), omega], axis=-1)
+
+
+def advance_pose(pose: ArrayLike, d_theta: ArrayLike, r: float, b: float) -> Array:
+    """Pose after the wheels turn by d_theta (..., 2) rad at a constant ratio.
+
+    Exact for a constant wheel-rate ratio: the cart moves along a circular arc
+    of length s = r(Δθ1 + Δθ2)/2 while turning by Δφ = −(r/b)(Δθ1 − Δθ2).
+    """
+    pose = np.asarray(pose, dtype=float)
+    ds, dphi = body_rates(d_theta, r, b)
+    phi = pose[..., 2]
+    # sin(x)/x form of the chord keeps the straight-line limit exact and smooth.
+    half = 0.5 * dphi
+    chord = ds * np.sinc(half / np.pi)
+    mid = phi + half
+    return np.stack([pose[..., 0] + chord * np.cos(mid), pose[..., 1] + chord * np.sin(mid), phi + dphi], axis=-1)
+
+
+def turning_radius(theta_dot: ArrayLike, r: float, b: float) -> Array:
+    """Signed radius (m) of the circle driven at wheel rates θ̇; + turns left, inf when straight."""
+    v, omega = body_rates(theta_dot, r, b)
+    with np.errstate(divide="ignore"):
+        return np.where(omega == 0.0, np.inf, v / np.where(omega == 0.0, 1.0, omega))
+
+
+def link_rotation(theta3: ArrayLike) -> Array:
+    """R_KL (..., 3, 3): link axes in K. Rotation about y_K by −θ3 so that +θ3 raises the tip."""
+    t = np.asarray(theta3, dtype=float)
+    c, s = np.cos(t), np.sin(t)
+    o, z = np.ones_like(t), np.zeros_like(t)
+    return np.stack([np.stack([c, z, -s], -1), np.stack([z, o, z], -1), np.stack([s, z, c], -1)], -2)
+
+
+def arm_points(theta3: ArrayLike, pivot: ArrayLike, p_L: ArrayLike) -> Array:
+    """Cart-frame positions f(Θ) of link-frame points p_L (M, 3) at joint angles θ3 (...).
+
+    Returns shape (..., M, 3). The tip is p_L = (length, 0, 0).
+    """
+    R = link_rotation(theta3)
+    p_L = np.asarray(p_L, dtype=float)
+    return np.asarray(pivot, dtype=float) + np.einsum("...ij,mj->...mi", R, p_L)
+
+
+def tip_point(theta3: ArrayLike, pivot: ArrayLike, length: float) -> Array:
+    """Cart-frame tip position (..., 3) at joint angle(s) θ3."""
+    return arm_points(theta3, pivot, np.array([[length, 0.0, 0.0]]))[..., 0, :]

@@ -1,0 +1,59 @@
+"""The result record (DESIGN.md §3): one JSON object per maneuver.
+
+``error_mm`` is computed here from the plant's true final state and the true
+geometry; anyone can recompute it from ``final_state`` and ``scenario``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ncsm import __version__
+from ncsm.sim import SimResult
+
+ENGAGED_STATUSES = ("engaged",)
+
+
+def engagement_error_m(tip_W: np.ndarray, B_W: np.ndarray, frame: np.ndarray) -> np.ndarray:
+    """Components (normal, tangent_h, tangent_v) in m of A − B on the target frame rows (n, t1, t2)."""
+    return frame @ (np.asarray(tip_W, dtype=float) - np.asarray(B_W, dtype=float))
+
+
+def result_record(result: SimResult) -> dict[str, Any]:
+    """The JSON-able record of a run."""
+    sc = result.scenario
+    B = sc.target.B
+    e = engagement_error_m(result.final.tip, B, sc.target.frame) * 1e3
+    return {
+        "status": result.status,
+        "engaged": result.status in ENGAGED_STATUSES,
+        "error_mm": {
+            "normal": float(e[0]),
+            "tangent_h": float(e[1]),
+            "tangent_v": float(e[2]),
+            "norm": float(np.linalg.norm(e)),
+        },
+        "time_s": float(result.time_s),
+        "samples_used": int(result.diagnostics.get("samples_used", len(result.samples))),
+        "final_state": {
+            "pose": [float(x) for x in result.final.pose],
+            "theta3": float(result.final.theta3),
+            "tip": [float(x) for x in result.final.tip],
+        },
+        "target": [float(x) for x in B],
+        "seed": int(sc.run.seed),
+        "ncsm_version": __version__,
+        "scenario": sc.to_dict(),
+    }
+
+
+def write_record(record: dict[str, Any], path: str | Path) -> None:
+    """Write a record as pretty JSON (atomically: a reader never sees half a file)."""
+    p = Path(path)
+    tmp = p.with_suffix(p.suffix + ".tmp")
+    tmp.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+    tmp.replace(p)

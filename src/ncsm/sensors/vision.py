@@ -1,0 +1,110 @@
+"""Visual samples and encoders: what the controller measures.
+
+A ``VisionSensor`` (truth side) images the arm's cues and the target B with
+the *true* cameras at the frame times k / rate_hz (snapped to the physics
+grid), adds Gaussian centroid noise and dropout, and holds each sample until
+``t_taken + latency_s``. A sample carries the encoder readings (wheel angles,
+θ3) taken at the same instant, so the estimator pairs each image with the
+joint state that produced it (paper §3: X(t_i) with Θ(t_i)).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from ncsm.geometry import world_to_cart
+from ncsm.kinematics import arm_points
+from ncsm.scenario import Arm, Camera, Vision
+from ncsm.sensors.camera import CameraModel, project
+
+
+@dataclass(frozen=True)
+class Encoders:
+    """Joint encoder readings at time t (exact; quantisation is not modelled)."""
+
+    t: float  # s
+    wheel_angles: np.ndarray  # (2,) rad, left, right
+    theta3: float  # rad
+
+
+@dataclass(frozen=True)
+class VisualSample:
+    """One frame from every camera, delivered ``latency`` after it was taken.
+
+    cues_uv: (n_cameras, n_cues, 2) px, NaN where a cue was not detected.
+    target_uv: (n_cameras, 2) px, NaN where B was not detected.
+    """
+
+    t_taken: float
+    t_delivered: float
+    cues_uv: np.ndarray
+    target_uv: np.ndarray
+    encoders: Encoders
+
+
+class VisionSensor:
+    """True cameras + timing + corruption. Owned by the simulation, never given to a controller."""
+
+    def __init__(
+        self,
+        cameras: tuple[Camera, ...],
+        arm: Arm,
+        vision: Vision,
+        target_W: np.ndarray,
+        dt: float,
+        rng: np.random.Generator,
+    ) -> None:
+        self._cams = tuple(CameraModel.from_config(c) for c in cameras)
+        self._pivot = np.array(arm.pivot, dtype=float)
+        self._cues_L = np.array(arm.cues, dtype=float)
+        self._target_W = np.array(target_W, dtype=float)
+        self._noise = vision.noise_px
+        self._dropout = vision.dropout
+        self._latency_steps = round(vision.latency_s / dt)
+        self._dt = dt
+        self._frame_period = 1.0 / vision.rate_hz
+        self._rng = rng
+        self._frame = 0
+        self._queue: deque[tuple[int, VisualSample]] = deque()
+
+    def capture_due(self, step: int) -> bool:
+        """Whether a frame is taken at physics step ``step`` (the first step at or after k/rate_hz)."""
+        return step == math.ceil(self._frame * self._frame_period / self._dt - 1e-9)
+
+    def image(self, p_K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Noise-free pixel coordinates (n_cameras, ..., 2) and detection mask of cart-frame points."""
+        uvs, vis = zip(*(project(cam, p_K) for cam in self._cams), strict=True)
+        return np.stack(uvs), np.stack(vis)
+
+    def capture(self, step: int, pose: np.ndarray, wheel_angles: np.ndarray, theta3: float) -> None:
+        """Take the frame of physics step ``step`` from the true state and queue it."""
+        t = step * self._dt
+        cues_K = arm_points(theta3, self._pivot, self._cues_L)
+        B_K = world_to_cart(pose, self._target_W)
+        cues_uv, cues_vis = self.image(cues_K)
+        target_uv, target_vis = self.image(B_K)
+        cues_uv = self._corrupt(cues_uv, cues_vis)
+        target_uv = self._corrupt(target_uv, target_vis)
+        enc = Encoders(t=t, wheel_angles=np.array(wheel_angles, dtype=float), theta3=float(theta3))
+        sample = VisualSample(
+            t_taken=t, t_delivered=t + self._latency_steps * self._dt, cues_uv=cues_uv, target_uv=target_uv, encoders=enc
+        )
+        self._queue.append((step + self._latency_steps, sample))
+        self._frame += 1
+
+    def _corrupt(self, uv: np.ndarray, visible: np.ndarray) -> np.ndarray:
+        # Fixed draw order (noise then dropout, always the full array) keeps runs reproducible.
+        noisy = uv + self._rng.normal(0.0, self._noise, size=uv.shape)
+        missed = self._rng.random(size=visible.shape) < self._dropout
+        return np.where((visible & ~missed)[..., None], noisy, np.nan)
+
+    def deliver(self, step: int) -> list[VisualSample]:
+        """Samples whose processing finishes at or before physics step ``step``, oldest first."""
+        out = []
+        while self._queue and self._queue[0][0] <= step:
+            out.append(self._queue.popleft()[1])
+        return out

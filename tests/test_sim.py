@@ -1,0 +1,121 @@
+"""The simulation loop: what reaches a controller, determinism, immutability, records, CLI."""
+
+from __future__ import annotations
+
+import gc
+import json
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ncsm.control.interface import Command
+from ncsm.control.openloop import OpenLoopController
+from ncsm.geometry import cart_to_world
+from ncsm.kinematics import tip_point
+from ncsm.plant.builtin import BuiltinPlant
+from ncsm.record import engagement_error_m, result_record
+from ncsm.scenario import Scenario, Vision, scenario_from_dict
+from ncsm.sensors.vision import Encoders, VisualSample
+from ncsm.sim import simulate
+
+SHORT = replace(Scenario(), run=replace(Scenario().run, duration_s=3.0))
+
+
+class SpyController:
+    """Records everything it is handed, then hunts for truth in it."""
+
+    def __init__(self, belief):
+        self.belief = belief
+        self.inputs: list = []
+
+    def update(self, t, encoders, samples):
+        self.inputs.append((t, encoders, tuple(samples)))
+        return Command(t, (2.0, 2.5), 0.5, 0.0, phase="spy")
+
+
+def _reachable_ids(root) -> dict[int, object]:
+    seen: dict[int, object] = {}
+    stack = [root]
+    while stack:
+        o = stack.pop()
+        if id(o) in seen or isinstance(o, type):
+            continue
+        seen[id(o)] = o
+        stack.extend(gc.get_referents(o))
+    return seen
+
+
+def test_controller_receives_only_measurements_and_belief():
+    spies = []
+
+    def factory(belief):
+        spies.append(SpyController(belief))
+        return spies[-1]
+
+    sc = SHORT
+    simulate(sc, controller_factory=factory)
+    spy = spies[0]
+    assert len(spy.inputs) > 100
+    for _, enc, samples in spy.inputs:
+        assert type(enc) is Encoders and all(type(s) is VisualSample for s in samples)
+    reach = _reachable_ids((spy.belief, spy.inputs))
+    # No plant, no scenario table, no true camera object is reachable from what the controller got.
+    assert not any(isinstance(o, BuiltinPlant) for o in reach.values())
+    truth = [sc, sc.platform, sc.motors, sc.arm, sc.target, sc.vision, *sc.cameras]
+    assert not any(id(o) in reach for o in truth)
+
+
+def test_same_seed_same_run_and_results_are_read_only():
+    a, b = simulate(SHORT), simulate(SHORT)
+    np.testing.assert_array_equal(a.pose, b.pose)
+    np.testing.assert_array_equal(a.samples[-1].cues_uv, b.samples[-1].cues_uv)
+    with pytest.raises(ValueError):
+        a.pose[0, 0] = 1.0
+    c = simulate(replace(SHORT, run=replace(SHORT.run, seed=1)))
+    assert not np.array_equal(a.samples[0].cues_uv, c.samples[0].cues_uv)
+
+
+def test_samples_and_recording_timing():
+    sc = replace(SHORT, vision=Vision(rate_hz=30.0, latency_s=0.1))
+    res = simulate(sc)
+    taken = np.array([s.t_taken for s in res.samples])
+    # 3 s run: frames at ceil(k/30 / 1 ms) ms, delivered 100 ms later, so those taken up to 2.9 s.
+    assert len(taken) == int(np.floor(2.9 * 30)) + 1
+    np.testing.assert_allclose(np.diff(res.t), 0.01, atol=1e-12)
+
+
+def test_record_error_recomputes_from_final_state():
+    res = simulate(SHORT)
+    rec = result_record(res)
+    sc = scenario_from_dict(rec["scenario"])
+    assert sc == SHORT
+    tip = cart_to_world(np.array(rec["final_state"]["pose"]), tip_point(rec["final_state"]["theta3"], sc.arm.pivot, sc.arm.length))
+    np.testing.assert_allclose(tip, rec["final_state"]["tip"], atol=1e-12)
+    e = engagement_error_m(tip, sc.target.B, sc.target.frame) * 1e3
+    assert [rec["error_mm"][k] for k in ("normal", "tangent_h", "tangent_v")] == pytest.approx(list(e))
+
+
+def test_open_loop_sweep_tracks_arm_reference():
+    res = simulate(replace(Scenario(), run=replace(Scenario().run, duration_s=4.0)))
+    assert isinstance(OpenLoopController, type)
+    err = np.abs(res.theta3 - res.theta3_ref)
+    assert err[50:].max() < np.radians(1.0)  # the joint loop follows the smooth sweep within 1°
+
+
+def test_cli_run_json_round_trip(tmp_path: Path):
+    f = tmp_path / "s.toml"
+    f.write_text("[run]\nduration_s = 2.0\nseed = 3\n")
+    cmd = [sys.executable, "-m", "ncsm.cli", "run", str(f), "--json"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    rec = json.loads(r.stdout)  # only the record on stdout
+    assert rec["seed"] == 3 and rec["status"] == "timeout"
+    # Re-running the record's own scenario reproduces it.
+    g = tmp_path / "again.json"
+    g.write_text(json.dumps(rec["scenario"]))
+    again = result_record(simulate(scenario_from_dict(json.loads(g.read_text()))))
+    assert again["final_state"] == rec["final_state"]
