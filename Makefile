@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test docs clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -15,11 +15,11 @@ demo: $(STAMP)
 	$(BIN)/ncsm demo --out ncsm-demo
 
 test: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks tools
 	$(BIN)/python -m pytest
 
-bench: $(STAMP)
-	$(BIN)/python benchmarks/run_all.py
+docs: $(STAMP)
+	$(BIN)/python tools/sync_docs.py
 
 clean:
 	rm -rf $(VENV) ncsm-demo .pytest_cache .hypothesis

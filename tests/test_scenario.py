@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from ncsm.errors import ScenarioError
-from ncsm.scenario import Scenario, draw_trial, parse_scenario, reference_markdown, scenario_from_dict
+from ncsm.scenario import Scenario, draw_trial, load_scenario, parse_scenario, reference_markdown, scenario_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -82,7 +82,7 @@ def test_ranges_only_in_sweep_and_drawn_uniformly():
     d = np.array([s.start.distance for s in draws])
     assert d.min() >= 2.0 and d.max() <= 5.0 and abs(d.mean() - 3.5) < 0.15
     assert all(s.ranges == () for s in draws)
-    with pytest.raises(ScenarioError, match="start.distance: range .* min > max"):
+    with pytest.raises(ScenarioError, match=r"start\.distance: range .* min > max"):
         parse_scenario("[start]\ndistance = [5.0, 2.0]\n", allow_ranges=True)
 
 
@@ -102,9 +102,13 @@ def test_start_pose_relative_to_target_geometry():
 
 
 def test_reference_markdown_is_in_readme():
-    """The README's field reference is the generated one (so docs cannot go stale)."""
+    """The README's field reference is the generated one (so docs cannot go stale; `make docs` fixes it)."""
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
     assert reference_markdown() in readme
+
+
+def test_default_scenario_file_is_the_default():
+    assert load_scenario(ROOT / "scenarios" / "default.toml") == Scenario()
 
 
 def _run_cli(*args: str) -> subprocess.CompletedProcess:

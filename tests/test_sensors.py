@@ -41,7 +41,7 @@ def test_image_axes_right_and_down():
 
 
 def test_behind_and_outside_not_detected():
-    uv, vis = project(CAM, np.array([[-3.0, 0.25, 0.9], [1.6, 40.0, 0.4], [1.6, 0.0, 0.4]]))
+    _, vis = project(CAM, np.array([[-3.0, 0.25, 0.9], [1.6, 40.0, 0.4], [1.6, 0.0, 0.4]]))
     assert list(vis) == [False, False, True]
 
 

@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from ncsm.control.interface import Command
-from ncsm.control.openloop import OpenLoopController
 from ncsm.geometry import cart_to_world
 from ncsm.kinematics import tip_point
 from ncsm.plant.builtin import BuiltinPlant
@@ -93,15 +92,18 @@ def test_record_error_recomputes_from_final_state():
     rec = result_record(res)
     sc = scenario_from_dict(rec["scenario"])
     assert sc == SHORT
-    tip = cart_to_world(np.array(rec["final_state"]["pose"]), tip_point(rec["final_state"]["theta3"], sc.arm.pivot, sc.arm.length))
+    tip = cart_to_world(
+        np.array(rec["final_state"]["pose"]), tip_point(rec["final_state"]["theta3"], sc.arm.pivot, sc.arm.length)
+    )
     np.testing.assert_allclose(tip, rec["final_state"]["tip"], atol=1e-12)
     e = engagement_error_m(tip, sc.target.B, sc.target.frame) * 1e3
     assert [rec["error_mm"][k] for k in ("normal", "tangent_h", "tangent_v")] == pytest.approx(list(e))
 
 
 def test_open_loop_sweep_tracks_arm_reference():
-    res = simulate(replace(Scenario(), run=replace(Scenario().run, duration_s=4.0)))
-    assert isinstance(OpenLoopController, type)
+    sc = Scenario()
+    res = simulate(replace(sc, control=replace(sc.control, base="open-loop"), run=replace(sc.run, duration_s=4.0)))
+    assert res.phases[0][1] == "sweep"
     err = np.abs(res.theta3 - res.theta3_ref)
     assert err[50:].max() < np.radians(1.0)  # the joint loop follows the smooth sweep within 1°
 

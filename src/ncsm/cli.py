@@ -13,6 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ncsm.errors import NcsmError, ScenarioError
+from ncsm.experiments.commands import register as register_experiments
 from ncsm.record import result_record, write_record
 from ncsm.scenario import Scenario, load_scenario
 from ncsm.sim import SimResult, simulate
@@ -93,6 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--json", action="store_true", help="print only the result record as JSON")
     r.add_argument("--out", default=None, help="directory for result.json and figures")
     r.set_defaults(func=_cmd_run)
+    register_experiments(sub)
     return p
 
 

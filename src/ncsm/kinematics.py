@@ -76,5 +76,11 @@ def arm_points(theta3: ArrayLike, pivot: ArrayLike, p_L: ArrayLike) -> Array:
 
 
 def tip_point(theta3: ArrayLike, pivot: ArrayLike, length: float) -> Array:
-    """Cart-frame tip position (..., 3) at joint angle(s) θ3."""
-    return arm_points(theta3, pivot, np.array([[length, 0.0, 0.0]]))[..., 0, :]
+    """Cart-frame tip position (..., 3) at joint angle(s) θ3: pivot + length·(cos θ3, 0, sin θ3).
+
+    The same as ``arm_points`` of the link point (length, 0, 0), written out
+    because the trace searches call it thousands of times per maneuver.
+    """
+    t = np.asarray(theta3, dtype=float)
+    p = np.asarray(pivot, dtype=float)
+    return np.stack([p[0] + length * np.cos(t), np.broadcast_to(p[1], t.shape), p[2] + length * np.sin(t)], axis=-1)

@@ -7,12 +7,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from ncsm.geometry import cart_to_world  # noqa: E402
-from ncsm.kinematics import tip_point  # noqa: E402
-from ncsm.sim import SimResult  # noqa: E402
+from ncsm.geometry import cart_to_world
+from ncsm.kinematics import tip_point
+from ncsm.sim import SimResult
 
 
 def _cart_outline_K(outline: tuple[float, float, float], track: float) -> tuple[np.ndarray, np.ndarray]:

@@ -66,7 +66,9 @@ class Motors:
     rotor_inertia: float = fld(1e-5, "kg·m²", "rotor inertia, reflected through the gear as N²·J_rotor", "nonnegative")
     gear_ratio: float = fld(20.0, "1", "wheel gear ratio N (motor turns per wheel turn)", "positive")
     voltage_limit: float = fld(24.0, "V", "supply voltage; commands saturate at ±this", "positive")
-    servo_rate_hz: float = fld(1000.0, "Hz", "rate of the drives' wheel-rate and joint loops (voltage held between updates)", "positive")
+    servo_rate_hz: float = fld(
+        1000.0, "Hz", "rate of the drives' wheel-rate and joint loops (voltage held between updates)", "positive"
+    )
     rate_kp: float = fld(2.0, "V·s/rad", "wheel-rate PI loop: proportional gain", "nonnegative")
     rate_ki: float = fld(40.0, "V/rad", "wheel-rate PI loop: integral gain", "nonnegative")
 
@@ -85,8 +87,8 @@ class Arm:
     )
     mass: float = fld(1.0, "kg", "link mass (uniform rod)", "positive")
     gear_ratio: float = fld(100.0, "1", "arm gear ratio (same motor type as [motors])", "positive")
-    kp: float = fld(400.0, "V/rad", "joint position loop: proportional gain", "nonnegative")
-    ki: float = fld(800.0, "V/(rad·s)", "joint position loop: integral gain", "nonnegative")
+    kp: float = fld(1000.0, "V/rad", "joint position loop: proportional gain", "nonnegative")
+    ki: float = fld(5000.0, "V/(rad·s)", "joint position loop: integral gain", "nonnegative")
     kd: float = fld(20.0, "V·s/rad", "joint position loop: derivative gain (on the rate error)", "nonnegative")
 
 
@@ -124,7 +126,9 @@ class Vision:
     """Timing and quality of the visual samples."""
 
     rate_hz: float = fld(30.0, "Hz", "frame rate: samples are taken at t = k / rate_hz", "positive")
-    latency_s: float = fld(0.1, "s", "image-processing time: a sample taken at t_i is delivered at t_i + latency_s", "nonnegative")
+    latency_s: float = fld(
+        0.1, "s", "image-processing time: a sample taken at t_i is delivered at t_i + latency_s", "nonnegative"
+    )
     noise_px: float = fld(0.1, "px", "standard deviation of each detected centroid coordinate", "nonnegative")
     dropout: float = fld(0.0, "1", "probability that one feature is missed in one frame", "probability")
 
@@ -134,7 +138,9 @@ class Target:
     """The target point B on a surface in the world."""
 
     position: Vec3 = fld((0.0, 0.0, 0.42), "m", "B in W")
-    normal: Vec3 = fld((-1.0, 0.0, 0.0), "1", "outward surface normal at B in W (toward the robot); must not be vertical", "nonzero")
+    normal: Vec3 = fld(
+        (-1.0, 0.0, 0.0), "1", "outward surface normal at B in W (toward the robot); must not be vertical", "nonzero"
+    )
     height: float | None = fld(None, "m", "if set, overrides position's z (B's height above the ground)", sweepable=True)
 
     @property
@@ -171,19 +177,53 @@ class Model:
     track_error: float = fld(0.0, "1", "nominal track = true × (1 + this)")
     focal_error: float = fld(0.05, "1", "nominal f = true × (1 ± this), sign drawn from the seed", "nonnegative")
     camera_position_error: float = fld(0.01, "m", "each nominal camera displaced by components uniform in ±this", "nonnegative")
-    camera_rotation_error_deg: float = fld(1.0, "deg", "each nominal camera rotated about each axis by uniform ±this", "nonnegative")
+    camera_rotation_error_deg: float = fld(
+        1.0, "deg", "each nominal camera rotated about each axis by uniform ±this", "nonnegative"
+    )
 
 
 @dataclass(frozen=True)
 class Control:
-    """Controller selection, rates and gains (completed by the maneuver issue)."""
+    """Controller selection, rates, gains and tolerances (the maneuver of paper §3–4)."""
 
-    base: Literal["open-loop", "servo-trace", "servo-horizontal", "arc"] = fld(
-        "open-loop", "", "base strategy; 'open-loop' drives a scripted path (placeholder until the maneuver lands)"
+    base: Literal["servo-trace", "servo-horizontal", "arc", "open-loop"] = fld(
+        "servo-trace", "", "base strategy: the paper's three, or 'open-loop' (a scripted drive that does not aim)"
     )
-    arm: Literal["csm"] = fld("csm", "", "arm strategy")
+    arm: Literal["csm"] = fld("csm", "", "arm strategy: pure CSM (estimate C, solve θ3, upgrade the plan on-line)")
     rate_hz: float = fld(100.0, "Hz", "control update rate (commands are held between updates)", "positive")
     speed: float = fld(0.3, "m/s", "cruise speed of the cart", "positive")
+    yaw_rate: float = fld(0.5, "rad/s", "largest commanded yaw rate of the cart", "positive")
+    reduction: Literal["normal", "pinv"] = fld(
+        "normal", "", "servo-trace: reduce the 4×2 Jacobian by projection on the trace normals (2×2) or by its pseudo-inverse"
+    )
+    gain: float = fld(0.8, "1/s", "base servo gain: error decays as exp(−gain·t) until the speed limits bind", "positive")
+    sweep_s: float = fld(4.0, "s", "duration of the pre-planned arm sweep (the 'sufficiently rich' motion)", "positive")
+    arm_rate: float = fld(0.5, "rad/s", "peak arm rate of the engagement trajectory", "positive")
+    fine_px: float = fld(4.0, "px", "below this camera-space error the base switches to look-then-move steps", "positive")
+    tolerance_px: float = fld(
+        0.03, "px", "base motion ends when the camera-space error is below this in every camera", "positive"
+    )
+    average_frames: int = fld(10, "", "fewest frames of B averaged while standing, for a look-then-move step", "positive")
+    precision_px: float = fld(
+        0.012,
+        "px",
+        "near the goal, average until the standard error of B's image (from the frames' own scatter) is below this",
+        "positive",
+    )
+    max_average_frames: int = fld(90, "", "most frames averaged for one look", "positive")
+    probe_px: float = fld(
+        1.0, "px", "below this error the arm probes the terminal region once (samples near θ3*) before the last steps", "positive"
+    )
+    probe_deg: Vec2 = fld(
+        (6.0, 1.5),
+        "deg",
+        "probe sweep from θ3* + side·first to θ3* + side·second (side away from θ3 = 0, so the tip stays off the surface)",
+        "positive",
+    )
+    max_fine_steps: int = fld(12, "", "look-then-move steps allowed before the base gives up ('aborted')", "positive")
+    terminal_width_deg: float = fld(8.0, "deg", "width of the joint-space weighting around the terminal θ3", "positive")
+    engage_tolerance_deg: float = fld(0.002, "deg", "engaged when θ3 and its latest re-solved goal agree within this", "positive")
+    lost_frames: int = fld(30, "", "consecutive frames without B in some camera before 'lost-target'", "positive")
 
 
 @dataclass(frozen=True)
@@ -306,9 +346,7 @@ def scenario_from_dict(data: dict[str, Any], allow_ranges: bool = False) -> Scen
         if key == "camera":
             if not isinstance(value, list):
                 raise ScenarioError("[camera]: must be an array of tables, written [[camera]]")
-            cams = tuple(
-                _build(cls, v, f"camera[{i}]", allow_ranges, ranges) for i, v in enumerate(value)
-            )
+            cams = tuple(_build(cls, v, f"camera[{i}]", allow_ranges, ranges) for i, v in enumerate(value))
             if len(cams) < 2:
                 raise ScenarioError(f"[[camera]]: at least two cameras are required, got {len(cams)}")
             kwargs["cameras"] = cams
@@ -381,7 +419,7 @@ def _convert(raw: Any, tp: Any, path: str) -> Any:
             return tuple(_convert(x, args[0], f"{path}[{i}]") for i, x in enumerate(raw))
         if len(raw) != len(args):
             raise ScenarioError(f"{path}: expected {len(args)} elements, got {len(raw)}")
-        return tuple(_convert(x, a, f"{path}[{i}]") for i, (x, a) in enumerate(zip(raw, args)))
+        return tuple(_convert(x, a, f"{path}[{i}]") for i, (x, a) in enumerate(zip(raw, args, strict=True)))
     raise TypeError(f"unsupported field type {tp!r} at {path}")  # a bug in this module, not bad input
 
 
@@ -418,7 +456,9 @@ def _validate_cross(sc: Scenario) -> None:
         raise ScenarioError("target.normal: must not be vertical (the horizontal tangent is undefined)")
     ratio = 1.0 / (sc.motors.servo_rate_hz * sc.run.dt)
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-        raise ScenarioError(f"run.dt: the servo period 1/motors.servo_rate_hz must be a whole multiple of dt, got ratio {ratio:g}")
+        raise ScenarioError(
+            f"run.dt: the servo period 1/motors.servo_rate_hz must be a whole multiple of dt, got ratio {ratio:g}"
+        )
     steps = sc.vision.latency_s / sc.run.dt
     if abs(steps - round(steps)) > 1e-6:
         raise ScenarioError(f"vision.latency_s: must be a whole multiple of run.dt = {sc.run.dt} s, got {sc.vision.latency_s}")

@@ -4,10 +4,16 @@ from __future__ import annotations
 
 from ncsm.belief import Belief
 from ncsm.control.interface import Command, Controller
+from ncsm.control.maneuver import CSMManeuver
 from ncsm.control.openloop import OpenLoopController
 from ncsm.errors import ScenarioError
 
-BASE_STRATEGIES = {"open-loop": OpenLoopController}
+BASE_STRATEGIES = {
+    "servo-trace": CSMManeuver,
+    "servo-horizontal": CSMManeuver,
+    "arc": CSMManeuver,
+    "open-loop": OpenLoopController,
+}
 
 
 def make_controller(belief: Belief) -> Controller:

@@ -12,7 +12,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
-from ncsm.belief import Belief
 from ncsm.sensors.vision import Encoders, VisualSample
 
 

@@ -76,20 +76,24 @@ def project(cam: CameraModel, p_K: ArrayLike) -> tuple[Array, NDArray[np.bool_]]
     return uv, in_front & inside
 
 
-def undistort_normalized(cam: CameraModel, uv: ArrayLike, iterations: int = 20) -> Array:
+def undistort_normalized(cam: CameraModel, uv: ArrayLike, tol: float = 1e-14, max_iterations: int = 500) -> Array:
     """Normalised coordinates (xn, yn) (..., 2) of pixel points, removing radial distortion.
 
-    Fixed-point inversion of d(ρ²); converges for the mild distortion of
-    ordinary lenses (|k1 ρ²| < 0.3).
+    Fixed-point inversion of d(ρ²) to ``tol`` (normalised units); converges
+    for the mild distortion of ordinary lenses (|k1 ρ²| < 0.3).
     """
     m = (np.asarray(uv, dtype=float) - cam.principal_px) / cam.focal_px
     k1, k2 = cam.distortion
     if k1 == 0.0 and k2 == 0.0:
         return m
     xn = m.copy()
-    for _ in range(iterations):
+    for _ in range(max_iterations):
         rho2 = np.sum(xn * xn, axis=-1, keepdims=True)
-        xn = m / (1.0 + k1 * rho2 + k2 * rho2 * rho2)
+        new = m / (1.0 + k1 * rho2 + k2 * rho2 * rho2)
+        done = np.max(np.abs(new - xn)) < tol
+        xn = new
+        if done:
+            break
     return xn
 
 

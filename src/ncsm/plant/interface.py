@@ -1,0 +1,115 @@
+"""The surface every plant offers the simulation loop (builtin, MuJoCo, a real robot).
+
+The plant is the truth: commands go in (wheel-rate set points and an arm
+reference), the true state comes out. Controllers and estimators never hold a
+plant; the simulation loop reads it and hands sensors what they may see.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class EnergyLedger:
+    """Energy bookkeeping since the start (J), a frozen snapshot.
+
+    electrical_work: ∫ Σ V i dt delivered by the drives to the motors;
+    resistive_loss: ∫ Σ R i² dt; friction_loss: ∫ Σ c θ̇² dt at the wheels;
+    stop_loss: energy absorbed by the arm's hard stops;
+    kinetic: cart, wheels, rotors and arm now; magnetic: ½ L Σ i² now;
+    potential: the arm's gravitational energy gained since the start.
+    """
+
+    electrical_work: float
+    resistive_loss: float
+    friction_loss: float
+    stop_loss: float
+    kinetic: float
+    magnetic: float
+    potential: float
+
+    @property
+    def stored(self) -> float:
+        """Kinetic + magnetic + potential energy (J)."""
+        return self.kinetic + self.magnetic + self.potential
+
+    @property
+    def dissipated(self) -> float:
+        """Resistive + friction + stop losses (J)."""
+        return self.resistive_loss + self.friction_loss + self.stop_loss
+
+    @property
+    def balance_error(self) -> float:
+        """Electrical work − (stored + dissipated) (J); zero for a conservative bookkeeping."""
+        return self.electrical_work - self.stored - self.dissipated
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """A plant advanced in fixed steps of ``dt``; state accessors return copies.
+
+    Wheel 1 is the left wheel, wheel 2 the right; the pose (x, y, φ) is the cart
+    frame K in the world W (m, m, rad); θ3 the arm angle (rad, 0 horizontal).
+    """
+
+    @property
+    def dt(self) -> float:
+        """Physics step (s)."""
+        ...
+
+    @property
+    def t(self) -> float:
+        """Simulated time (s)."""
+        ...
+
+    @property
+    def pose(self) -> Array:
+        """(3,) x, y, φ of K in W (m, m, rad)."""
+        ...
+
+    @property
+    def wheel_angles(self) -> Array:
+        """(2,) θ1 left, θ2 right (rad)."""
+        ...
+
+    @property
+    def wheel_rates(self) -> Array:
+        """(2,) θ̇1, θ̇2 (rad/s)."""
+        ...
+
+    @property
+    def theta3(self) -> float:
+        """Arm angle (rad)."""
+        ...
+
+    @property
+    def theta3_rate(self) -> float:
+        """Arm rate (rad/s)."""
+        ...
+
+    @property
+    def currents(self) -> Array:
+        """(3,) motor currents left, right, arm (A)."""
+        ...
+
+    @property
+    def voltages(self) -> Array:
+        """(3,) voltages applied during the current step: left, right, arm (V)."""
+        ...
+
+    @property
+    def energy(self) -> EnergyLedger:
+        """Energy bookkeeping since the start."""
+        ...
+
+    def step(self, wheel_rate_cmd: ArrayLike, theta3_ref: float, theta3_rate_ref: float) -> None:
+        """Advance one dt with wheel-rate set points (2,) rad/s and arm reference θ3_r (rad), θ̇3_r (rad/s)."""
+        ...
+
