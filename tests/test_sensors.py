@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from ncsm.geometry import look_at_rotation, world_to_cart
 from ncsm.scenario import Scenario, Vision
 from ncsm.sensors.camera import CameraModel, back_project, project, to_camera_frame
-from ncsm.sensors.vision import VisionSensor
+from ncsm.sensors.vision import IdealImager, VisionSensor
 
 CAM = CameraModel.from_config(Scenario().cameras[0])
 
@@ -60,7 +60,8 @@ def test_project_back_project_round_trip(u, v, depth, k1, k2):
 
 def _sensor(seed: int, vision: Vision, dt: float = 0.001) -> VisionSensor:
     sc = Scenario()
-    return VisionSensor(sc.cameras, sc.arm, vision, sc.target.B, dt, np.random.default_rng(seed))
+    imager = IdealImager(sc.cameras, vision, np.random.default_rng(seed))
+    return VisionSensor(imager, sc.arm, vision, sc.target.B, dt)
 
 
 def _drive(sensor: VisionSensor, n_steps: int):

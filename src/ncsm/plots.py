@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from ncsm.csm import distance_to_trace, project, trace
 from ncsm.geometry import cart_to_world
 from ncsm.kinematics import tip_point
 from ncsm.sim import SimResult
@@ -30,7 +31,10 @@ def top_view(result: SimResult, path: str | Path, n_snapshots: int = 6) -> None:
     body_K, contacts_K = _cart_outline_K(sc.platform.outline, sc.platform.track)
     fig, ax = plt.subplots(figsize=(8, 6))
     ax.plot(result.pose[:, 0], result.pose[:, 1], "-", color="0.5", lw=1, label="path of K (axle midpoint)")
-    idx = np.unique(np.linspace(0, len(result.t) - 1, n_snapshots).round().astype(int))
+    # Snapshots evenly along the path (the cart stands still for much of the maneuver), plus the end.
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(result.pose[:, :2], axis=0).T))])
+    idx = np.searchsorted(s, np.linspace(0.0, s[-1], n_snapshots)[:-1])
+    idx = np.unique(np.append(np.minimum(idx, len(result.t) - 1), len(result.t) - 1))
     cmap = plt.get_cmap("viridis")
     for j, i in enumerate(idx):
         c = cmap(j / max(1, len(idx) - 1))
@@ -61,34 +65,80 @@ def top_view(result: SimResult, path: str | Path, n_snapshots: int = 6) -> None:
 
 
 def camera_space(result: SimResult, path: str | Path) -> None:
-    """Per camera: the cue samples and B's image over time, in pixels (paper Fig. 2's camera space)."""
+    """Per camera, like the paper's Figure 2: the tip's trace (final C), B's image over time and the cue
+    samples (top), and a zoom on the final δ between B and the trace (bottom)."""
     cams = result.scenario.cameras
-    fig, axes = plt.subplots(1, len(cams), figsize=(6 * len(cams), 4.8), squeeze=False)
+    d = result.diagnostics
+    C, b_final = d.get("C"), d.get("b_final")
+    fig, axes = plt.subplots(2, len(cams), figsize=(6.2 * len(cams), 10), squeeze=False,
+                             gridspec_kw={"height_ratios": [1.6, 1]})
     t = np.array([s.t_taken for s in result.samples])
-    for c, (ax, cam) in enumerate(zip(axes[0], cams, strict=True)):
+    arm = result.belief.arm
+    for c, cam in enumerate(cams):
+        ax, zoom = axes[0, c], axes[1, c]
         W, H = cam.resolution
+        principal = result.belief.cameras[c].principal_px
+        pts = [np.array([[0.0, 0.0], [W - 1.0, H - 1.0]])]
         if len(t):
-            cues = np.stack([s.cues_uv[c] for s in result.samples])  # (n, M, 2)
+            cues = np.stack([s.cues_uv[c] for s in result.samples]).reshape(-1, 2)  # (n·M, 2)
             tgt = np.stack([s.target_uv[c] for s in result.samples])
-            ax.plot(cues[:, :, 0].ravel(), cues[:, :, 1].ravel(), ".", ms=1.5, color="tab:blue", label="cue samples")
-            sc_ = ax.scatter(tgt[:, 0], tgt[:, 1], c=t, s=4, cmap="plasma", label="B's image (colour = time)")
-            fig.colorbar(sc_, ax=ax, label="t (s)")
-        ax.set_xlim(0, W)
-        ax.set_ylim(H, 0)
+            ax.plot(cues[:, 0], cues[:, 1], ".", ms=1.2, color="tab:blue", alpha=0.5, label="cue samples")
+            sc_ = ax.scatter(tgt[:, 0], tgt[:, 1], c=t, s=5, cmap="plasma", label="B's image (colour = time)")
+            fig.colorbar(sc_, ax=ax, label="t (s)", shrink=0.8)
+        if C is not None:
+            _, uv = trace(C[c], arm.tip, arm.limits, num=400)
+            uv = uv + principal
+            ax.plot(uv[:, 0], uv[:, 1], "-", color="black", lw=1.5, label="tip trace over the joint range (final C)")
+        if C is not None and b_final is not None:
+            b = b_final[c]
+            delta, th = distance_to_trace(C[c], arm.tip, arm.limits, b - principal)
+            foot = project(C[c], arm.tip(th)) + principal
+            ax.plot(*b, "o", color="crimson", ms=8, mfc="none", label="B, final (averaged frames)")
+            zoom.plot(uv[:, 0], uv[:, 1], "-k", lw=1.2, label="tip trace")
+            zoom.plot(*b, "o", color="crimson", ms=9, mfc="none", label="B")
+            zoom.plot(*foot, "x", color="k", ms=8, label="closest trace point")
+            zoom.plot([b[0], foot[0]], [b[1], foot[1]], "-", color="crimson", lw=1)
+            zoom.set_xlim(b[0] - 0.3, b[0] + 0.3)
+            zoom.set_ylim(b[1] + 0.3, b[1] - 0.3)
+            zoom.set_aspect("equal")
+            zoom.set_title(f"final δ = {float(delta):+.4f} px (zoom ±0.3 px)", fontsize=10)
+            zoom.legend(loc="lower left", fontsize=7)
+        else:
+            zoom.set_axis_off()
+        zoom.set_xlabel("u (px)")
+        zoom.set_ylabel("v (px)")
+        # Frame the interesting part of the image: the data, with a margin, inside the sensor.
+        data = np.vstack([a for a in ax.collections[0].get_offsets()] if ax.collections else pts[0])
+        lines = [ln.get_xydata() for ln in ax.get_lines()]
+        allpts = np.vstack([data, *lines]) if lines else data
+        allpts = allpts[np.all(np.isfinite(allpts), axis=1)]
+        lo, hi = allpts.min(axis=0) - 60, allpts.max(axis=0) + 60
+        ax.set_xlim(max(lo[0], -0.5), min(hi[0], W - 0.5))
+        ax.set_ylim(min(hi[1], H - 0.5), max(lo[1], -0.5))
         ax.set_aspect("equal")
-        ax.set_title(f"camera {cam.name} ({W}×{H} px)")
+        ax.set_title(f"camera {cam.name} ({W}×{H} px; the part in use)")
         ax.set_xlabel("u (px)")
         ax.set_ylabel("v (px)")
-        ax.legend(loc="lower left", fontsize=7)
+        ax.legend(loc="upper right", fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
 def history(result: SimResult, path: str | Path) -> None:
-    """Wheel rates, θ3 and θ3_r and the drive voltages over time, with phase boundaries."""
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
+    """Wheel rates, θ3 and θ3_r, the drive voltages and (for the CSM maneuver) |δ| per camera over time,
+    with phase boundaries."""
+    log = result.diagnostics.get("log")
+    n = 4 if log is not None and len(log["t"]) else 3
+    fig, axes = plt.subplots(n, 1, figsize=(9, 2.4 * n + 0.6), sharex=True)
     t = result.t
+    if n == 4:
+        ax = axes[-1]
+        delta = np.abs(np.asarray(log["delta"]))
+        for c, cam in enumerate(result.scenario.cameras):
+            ax.semilogy(log["t"], np.maximum(delta[:, c], 1e-4), ".-", ms=3, lw=0.8, label=f"|δ| camera {cam.name}")
+        ax.axhline(result.scenario.control.tolerance_px, color="k", ls="--", lw=0.8, label="tolerance")
+        ax.set_ylabel("|δ| (px)")
     ax = axes[0]
     ax.plot(t, result.wheel_rates[:, 0], label="θ̇1 left")
     ax.plot(t, result.wheel_rates[:, 1], label="θ̇2 right")
@@ -103,12 +153,14 @@ def history(result: SimResult, path: str | Path) -> None:
     for j, lab in enumerate(("V left", "V right", "V arm")):
         ax.plot(t, result.voltages[:, j], lw=0.8, label=lab)
     ax.set_ylabel("voltage (V)")
-    ax.set_xlabel("t (s)")
+    axes[-1].set_xlabel("t (s)")
     for ax in axes:
+        named = set()
         for t0, name in result.phases:
             ax.axvline(t0, color="0.6", lw=0.6, ls=":")
-            if ax is axes[0]:
-                ax.annotate(name, (t0, 1.0), xycoords=("data", "axes fraction"), fontsize=7, va="bottom")
+            if ax is axes[0] and name not in named:  # label each phase once (settle/step repeat)
+                named.add(name)
+                ax.annotate(name, (t0, 1.0), xycoords=("data", "axes fraction"), fontsize=7, va="bottom", rotation=30)
         ax.legend(loc="best", fontsize=7)
         ax.grid(alpha=0.3)
     fig.tight_layout()

@@ -131,6 +131,23 @@ class Vision:
     )
     noise_px: float = fld(0.1, "px", "standard deviation of each detected centroid coordinate", "nonnegative")
     dropout: float = fld(0.0, "1", "probability that one feature is missed in one frame", "probability")
+    mode: Literal["ideal", "rendered"] = fld(
+        "ideal", "", "'ideal': exact projection + noise_px; 'rendered': draw 8-bit frames and detect the blobs (OpenCV)"
+    )
+    cue_radius: float = fld(0.008, "m", "radius of each (spherical) visual cue on the arm", "positive")
+    target_radius: float = fld(0.012, "m", "outer radius of the target marker (a ring on the surface, centred on B)", "positive")
+    blur_px: float = fld(0.8, "px", "rendered mode: standard deviation of the Gaussian optical blur", "nonnegative")
+    pixel_noise: float = fld(2.0, "grey levels", "rendered mode: standard deviation of the sensor noise (8-bit)", "nonnegative")
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Which physics simulates the truth."""
+
+    engine: Literal["builtin", "mujoco"] = fld(
+        "builtin", "", "'builtin': ncsm's exact-discretisation plant; 'mujoco': the MuJoCo model generated from the scenario"
+    )
+    friction: float = fld(1.0, "1", "mujoco: wheel–ground sliding friction coefficient (so slip is physical)", "positive")
 
 
 @dataclass(frozen=True)
@@ -241,6 +258,7 @@ TABLES: dict[str, type] = {
     "arm": Arm,
     "camera": Camera,
     "vision": Vision,
+    "plant": PlantConfig,
     "target": Target,
     "start": Start,
     "model": Model,
@@ -258,6 +276,7 @@ class Scenario:
     arm: Arm = field(default_factory=Arm)
     cameras: tuple[Camera, ...] = field(default_factory=_default_cameras)
     vision: Vision = field(default_factory=Vision)
+    plant: PlantConfig = field(default_factory=PlantConfig)
     target: Target = field(default_factory=Target)
     start: Start = field(default_factory=Start)
     model: Model = field(default_factory=Model)

@@ -27,7 +27,7 @@ from ncsm.geometry import cart_to_world
 from ncsm.kinematics import tip_point
 from ncsm.plant.builtin import BuiltinPlant
 from ncsm.scenario import Scenario
-from ncsm.sensors.vision import Encoders, VisionSensor, VisualSample
+from ncsm.sensors.vision import Encoders, IdealImager, VisionSensor, VisualSample
 
 
 @dataclass(frozen=True)
@@ -91,7 +91,8 @@ def simulate(
     theta3_0 = math.radians(scenario.arm.limits_deg[1])  # start with the arm raised, out of the way
     plant = BuiltinPlant(scenario.platform, scenario.motors, scenario.arm, dt, scenario.start_pose, theta3_0)
     target_W = scenario.target.B
-    vision = VisionSensor(scenario.cameras, scenario.arm, scenario.vision, target_W, dt, rng_vision)
+    imager = IdealImager(scenario.cameras, scenario.vision, rng_vision)
+    vision = VisionSensor(imager, scenario.arm, scenario.vision, target_W, dt)
 
     n_steps = round(scenario.run.duration_s / dt)
     control_every = round(1.0 / (scenario.control.rate_hz * dt))

@@ -290,5 +290,6 @@ class CSMManeuver:
             "theta3_goal": self.theta3_goal,
             "fine_steps": self.steps,
             "p_KB": self.p_KB,
+            "focal_px": list(self.est.focal_px),
         }
 

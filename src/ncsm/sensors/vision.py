@@ -1,8 +1,10 @@
 """Visual samples and encoders: what the controller measures.
 
-A ``VisionSensor`` (truth side) images the arm's cues and the target B with
-the *true* cameras at the frame times k / rate_hz (snapped to the physics
-grid), adds Gaussian centroid noise and dropout, and holds each sample until
+A ``VisionSensor`` (truth side) takes frames at the times k / rate_hz
+(snapped to the physics grid), has an ``Imager`` turn the true scene into
+detected image points with the *true* cameras (``IdealImager``: exact
+projection + Gaussian centroid noise + dropout; a rendering imager draws
+frames and detects blobs), and holds each sample until
 ``t_taken + latency_s``. A sample carries the encoder readings (wheel angles,
 θ3) taken at the same instant, so the estimator pairs each image with the
 joint state that produced it (paper §3: X(t_i) with Θ(t_i)).
@@ -13,6 +15,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -46,28 +49,54 @@ class VisualSample:
     encoders: Encoders
 
 
-class VisionSensor:
-    """True cameras + timing + corruption. Owned by the simulation, never given to a controller."""
+class Imager(Protocol):
+    """What turns the true scene at one instant into detected image points (truth side)."""
 
-    def __init__(
-        self,
-        cameras: tuple[Camera, ...],
-        arm: Arm,
-        vision: Vision,
-        target_W: np.ndarray,
-        dt: float,
-        rng: np.random.Generator,
-    ) -> None:
+    def measure(self, cues_K: np.ndarray, B_K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Detected cue images (n_cameras, n_cues, 2) and target images (n_cameras, 2), px; NaN where missed.
+
+        cues_K (n_cues, 3) and B_K (3,) are the true cue centres and target in K, m.
+        """
+        ...
+
+
+class IdealImager:
+    """Exact pinhole projection of the true points + Gaussian centroid noise + dropout."""
+
+    def __init__(self, cameras: tuple[Camera, ...], vision: Vision, rng: np.random.Generator) -> None:
         self._cams = tuple(CameraModel.from_config(c) for c in cameras)
+        self._noise = vision.noise_px
+        self._dropout = vision.dropout
+        self._rng = rng
+
+    def image(self, p_K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Noise-free pixel coordinates (n_cameras, ..., 2) and detection mask of cart-frame points."""
+        uvs, vis = zip(*(project(cam, p_K) for cam in self._cams), strict=True)
+        return np.stack(uvs), np.stack(vis)
+
+    def measure(self, cues_K: np.ndarray, B_K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cues_uv, cues_vis = self.image(cues_K)
+        target_uv, target_vis = self.image(B_K)
+        return self._corrupt(cues_uv, cues_vis), self._corrupt(target_uv, target_vis)
+
+    def _corrupt(self, uv: np.ndarray, visible: np.ndarray) -> np.ndarray:
+        # Fixed draw order (noise then dropout, always the full array) keeps runs reproducible.
+        noisy = uv + self._rng.normal(0.0, self._noise, size=uv.shape)
+        missed = self._rng.random(size=visible.shape) < self._dropout
+        return np.where((visible & ~missed)[..., None], noisy, np.nan)
+
+
+class VisionSensor:
+    """Frame timing, latency queue and encoder pairing around an ``Imager``. Owned by the simulation."""
+
+    def __init__(self, imager: Imager, arm: Arm, vision: Vision, target_W: np.ndarray, dt: float) -> None:
+        self._imager = imager
         self._pivot = np.array(arm.pivot, dtype=float)
         self._cues_L = np.array(arm.cues, dtype=float)
         self._target_W = np.array(target_W, dtype=float)
-        self._noise = vision.noise_px
-        self._dropout = vision.dropout
         self._latency_steps = round(vision.latency_s / dt)
         self._dt = dt
         self._frame_period = 1.0 / vision.rate_hz
-        self._rng = rng
         self._frame = 0
         self._queue: deque[tuple[int, VisualSample]] = deque()
 
@@ -75,32 +104,18 @@ class VisionSensor:
         """Whether a frame is taken at physics step ``step`` (the first step at or after k/rate_hz)."""
         return step == math.ceil(self._frame * self._frame_period / self._dt - 1e-9)
 
-    def image(self, p_K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Noise-free pixel coordinates (n_cameras, ..., 2) and detection mask of cart-frame points."""
-        uvs, vis = zip(*(project(cam, p_K) for cam in self._cams), strict=True)
-        return np.stack(uvs), np.stack(vis)
-
     def capture(self, step: int, pose: np.ndarray, wheel_angles: np.ndarray, theta3: float) -> None:
         """Take the frame of physics step ``step`` from the true state and queue it."""
         t = step * self._dt
         cues_K = arm_points(theta3, self._pivot, self._cues_L)
         B_K = world_to_cart(pose, self._target_W)
-        cues_uv, cues_vis = self.image(cues_K)
-        target_uv, target_vis = self.image(B_K)
-        cues_uv = self._corrupt(cues_uv, cues_vis)
-        target_uv = self._corrupt(target_uv, target_vis)
+        cues_uv, target_uv = self._imager.measure(cues_K, B_K)
         enc = Encoders(t=t, wheel_angles=np.array(wheel_angles, dtype=float), theta3=float(theta3))
         sample = VisualSample(
             t_taken=t, t_delivered=t + self._latency_steps * self._dt, cues_uv=cues_uv, target_uv=target_uv, encoders=enc
         )
         self._queue.append((step + self._latency_steps, sample))
         self._frame += 1
-
-    def _corrupt(self, uv: np.ndarray, visible: np.ndarray) -> np.ndarray:
-        # Fixed draw order (noise then dropout, always the full array) keeps runs reproducible.
-        noisy = uv + self._rng.normal(0.0, self._noise, size=uv.shape)
-        missed = self._rng.random(size=visible.shape) < self._dropout
-        return np.where((visible & ~missed)[..., None], noisy, np.nan)
 
     def deliver(self, step: int) -> list[VisualSample]:
         """Samples whose processing finishes at or before physics step ``step``, oldest first."""

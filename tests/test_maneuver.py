@@ -1,0 +1,180 @@
+"""The CSM maneuver: geometry of the base laws, smooth plan upgrades, camera-space ⇒ physical success,
+and end-to-end engagement with the three base strategies."""
+
+from __future__ import annotations
+
+import gc
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ncsm.belief import make_belief
+from ncsm.control.base_geometry import arc_to_target, image_jacobian
+from ncsm.control.base_strategies import saturate
+from ncsm.control.camera_models import CameraSpaceEstimator
+from ncsm.control.maneuver import CSMManeuver
+from ncsm.control.trajectory import Quintic
+from ncsm.csm import distance_to_trace
+from ncsm.geometry import world_to_cart
+from ncsm.kinematics import advance_pose, arm_points, body_rates, tip_point, wheel_rates
+from ncsm.plant.builtin import BuiltinPlant
+from ncsm.record import result_record
+from ncsm.scenario import Model, Scenario
+from ncsm.sensors.camera import CameraModel, project
+from ncsm.sensors.vision import Encoders, VisualSample
+from ncsm.sim import simulate
+
+SC = Scenario()
+R, B_TRACK = SC.platform.wheel_radius, SC.platform.track
+CAMS = tuple(CameraModel.from_config(c) for c in SC.cameras)
+EXACT = Model(arm_length_error=0.0, pivot_error=(0.0, 0.0, 0.0), focal_error=0.0,
+              camera_position_error=0.0, camera_rotation_error_deg=0.0)
+
+
+@settings(max_examples=80, deadline=None)
+@given(x=st.floats(1.0, 5.0), y=st.floats(-2.0, 2.0), reach=st.floats(0.6, 0.9))
+def test_arc_puts_target_straight_ahead_at_reach(x, y, reach):
+    """Driving the arc (a constant wheel-rate ratio) ends with B on the x axis at distance ``reach``."""
+    arc = arc_to_target(np.array([x, y, 0.4]), reach)
+    d_theta = wheel_rates(arc.length, arc.alpha, R, B_TRACK)  # wheel turns for that arc
+    pose = advance_pose(np.zeros(3), d_theta, R, B_TRACK)
+    B_after = world_to_cart(pose, np.array([x, y, 0.4]))
+    assert B_after[0] == pytest.approx(reach, abs=1e-9)
+    assert B_after[1] == pytest.approx(0.0, abs=1e-9)
+    assert pose[2] == pytest.approx(arc.alpha, abs=1e-12)
+
+
+def test_image_jacobian_matches_finite_differences():
+    B_W = np.array([2.0, 0.3, 0.45])
+    for d_theta in (np.array([1e-4, 1e-4]), np.array([1e-4, -1e-4]), np.array([0.0, 2e-4])):
+        J = image_jacobian(CAMS, B_W, R, B_TRACK)  # cart at the origin: K = W
+        moved = world_to_cart(advance_pose(np.zeros(3), d_theta, R, B_TRACK), B_W)
+        fd = np.concatenate([project(c, moved)[0] - project(c, B_W)[0] for c in CAMS])
+        np.testing.assert_allclose(J @ d_theta, fd, rtol=2e-3, atol=1e-6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    q0=st.floats(-0.3, 0.8), v0=st.floats(-0.5, 0.5), a0=st.floats(-2, 2), q1=st.floats(-0.3, 0.8),
+    t_switch=st.floats(0.05, 0.95), q2=st.floats(-0.3, 0.8),
+)
+def test_plan_upgrade_is_continuous_to_second_derivative(q0, v0, a0, q1, t_switch, q2):
+    plan = Quintic.between(0.0, 1.0, q0, v0, a0, q1)
+    assert plan.evaluate(0.0) == pytest.approx((q0, v0, a0), abs=1e-12)
+    assert plan.evaluate(1.0) == pytest.approx((q1, 0.0, 0.0), abs=1e-9)
+    new = plan.replan(t_switch, q2, min_duration=0.2, max_rate=0.5)
+    assert new.evaluate(t_switch) == pytest.approx(plan.evaluate(t_switch), abs=1e-9)
+    assert new.evaluate(new.t0 + new.T) == pytest.approx((q2, 0.0, 0.0), abs=1e-9)
+
+
+def test_saturation_keeps_curvature_and_limits():
+    w = np.array([30.0, 50.0])
+    s = saturate(w, R, B_TRACK, speed=0.3, yaw_rate=0.5)
+    v, om = body_rates(s, R, B_TRACK)
+    assert abs(v) <= 0.3 + 1e-12 and abs(om) <= 0.5 + 1e-12
+    assert s[0] / s[1] == pytest.approx(w[0] / w[1])
+    np.testing.assert_array_equal(saturate(np.array([0.1, 0.2]), R, B_TRACK, 0.3, 0.5), [0.1, 0.2])
+
+
+# ------------------------------------------------------------ camera-space success ⇒ physical success
+
+
+def _true_trace_delta(cam: CameraModel, B_K: np.ndarray) -> float:
+    """δ of B to the tip's *true* trace in one camera, through the exact CSM-free pinhole trace."""
+    lo, hi = np.radians(SC.arm.limits_deg)
+    theta = np.linspace(lo, hi, 4001)
+    trace = project(cam, tip_point(theta, SC.arm.pivot, SC.arm.length))[0]
+    b = project(cam, B_K)[0]
+    return float(np.min(np.linalg.norm(trace - b, axis=1)))
+
+
+@pytest.mark.parametrize("theta_deg", [-10.0, 5.0, 14.0, 30.0, 45.0])
+def test_on_both_traces_implies_physical_coincidence_one_camera_is_not_enough(theta_deg):
+    """Points on camera 1's viewing rays through the tip's trace satisfy camera 1 (δ1 = 0) anywhere
+    along the ray; only the one on the tip's circle also has δ2 = 0."""
+    cam1, cam2 = CAMS
+    tip = tip_point(math.radians(theta_deg), SC.arm.pivot, SC.arm.length)
+    for lam in (0.9, 0.95, 0.98, 1.0, 1.02, 1.05, 1.1):
+        B_K = cam1.p_KO + lam * (tip - cam1.p_KO)  # on camera 1's ray through the tip
+        d1, d2 = _true_trace_delta(cam1, B_K), _true_trace_delta(cam2, B_K)
+        assert d1 < 0.05  # camera 1 alone cannot tell (the trace is sampled every 0.0175°)
+        if lam == 1.0:
+            assert d2 < 0.05
+        else:
+            # A 2 % slide along camera 1's ray (≈ 2.5 cm) is seen by camera 2 as px off its trace.
+            assert d2 > 3.0 * abs(lam - 1.0) / 0.02, (lam, d2)  # measured ≈ 7.4–8.8 px per 2 %
+
+
+def test_model_trace_delta_zero_when_b_is_the_tip():
+    """With C fitted to exact data, the model trace passes through the true image of the tip."""
+    sc = replace(SC, model=EXACT)
+    belief = make_belief(sc, np.random.default_rng(0))
+    est = CameraSpaceEstimator(belief)
+    cues_L = np.array(sc.arm.cues)
+    for k, th in enumerate(np.linspace(*np.radians(sc.arm.limits_deg), 60)):
+        uv = np.stack([project(c, arm_points(th, sc.arm.pivot, cues_L))[0] for c in CAMS])
+        est.add(VisualSample(k, k, uv, np.full((2, 2), np.nan), Encoders(k, np.zeros(2), float(th))))
+    theta_t = math.radians(14.0)
+    est.fit(theta_t)
+    tip = tip_point(theta_t, sc.arm.pivot, sc.arm.length)
+    for c, cam in enumerate(CAMS):
+        x = project(cam, tip)[0] - cam.principal_px
+        delta, th = distance_to_trace(est.fits[c].C, est.tip, est.limits, x)
+        assert abs(delta) < 1e-3 and th == pytest.approx(theta_t, abs=1e-5)
+    assert est.solve_joint(np.stack([project(c, tip)[0] for c in CAMS])) == pytest.approx(theta_t, abs=1e-6)
+
+
+# ------------------------------------------------------------ end to end
+
+
+def _run(sc: Scenario, capture: list | None = None):
+    def factory(belief):
+        ctl = CSMManeuver(belief)
+        if capture is not None:
+            capture.append(ctl)
+        return ctl
+
+    return simulate(sc, controller_factory=factory)
+
+
+def test_no_bias_in_the_method_exact_models_no_noise():
+    """σ = 0 and exact nominal models: the error is the method's own, < 0.05 mm (measured 0.019 mm)."""
+    sc = replace(SC, model=EXACT, vision=replace(SC.vision, noise_px=0.0))
+    rec = result_record(_run(sc))
+    assert rec["status"] == "engaged"
+    assert rec["error_mm"]["norm"] < 0.05
+
+
+@pytest.mark.parametrize("base", ["servo-trace", "servo-horizontal", "arc"])
+def test_each_strategy_engages_default_scenario_within_table_1(base):
+    """Default scenario, σ = 0.1 px, default model errors: engaged inside the paper's Table 1.
+
+    Measured (seed 0): servo-trace +0.197/+0.004/+0.097 mm, servo-horizontal +0.192/+0.031/+0.078,
+    arc −0.054/−0.027/−0.042 (normal/tangent_h/tangent_v). Bounds: Table 1 (±2.0, ±0.5, ±0.5 mm).
+    """
+    capture: list = []
+    res = _run(replace(SC, control=replace(SC.control, base=base)), capture)
+    rec = result_record(res)
+    assert rec["status"] == "engaged"
+    e = rec["error_mm"]
+    assert abs(e["normal"]) < 2.0 and abs(e["tangent_h"]) < 0.5 and abs(e["tangent_v"]) < 0.5
+    # The plan upgrades during engagement are smooth: θ3_r moves at most arm_rate·10 ms per tick.
+    engage_t = next(t for t, p in res.phases if p == "engage")
+    ref = res.theta3_ref[res.t >= engage_t]
+    assert np.max(np.abs(np.diff(ref))) <= SC.control.arm_rate * 0.01 * 1.01
+    # Nothing of the truth is reachable from the controller after a whole run.
+    ctl = capture[0]
+    seen, stack = set(), [ctl]
+    while stack:
+        o = stack.pop()
+        if id(o) in seen or isinstance(o, type):
+            continue
+        seen.add(id(o))
+        assert not isinstance(o, BuiltinPlant | Scenario)
+        stack.extend(gc.get_referents(o))
+    truth = [SC.platform, SC.motors, SC.arm, SC.target, SC.vision, *SC.cameras]
+    assert not any(id(t) in seen for t in truth)
