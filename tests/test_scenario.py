@@ -25,6 +25,15 @@ def test_round_trip_through_dict_is_identity():
     assert scenario_from_dict(sc.to_dict()) == sc
 
 
+def test_sweep_template_round_trips_with_its_ranges():
+    sc = parse_scenario("[start]\ndistance = [2.0, 5.0]\n", allow_ranges=True)
+    assert scenario_from_dict(sc.to_dict(), allow_ranges=True) == sc
+    with pytest.raises(ScenarioError, match=r"\[ranges\]: unknown table"):
+        scenario_from_dict({"ranges": {}})
+    with pytest.raises(ScenarioError, match=r"start\.distance: must be > 0"):
+        parse_scenario("[start]\ndistance = [-1.0, 5.0]\n", allow_ranges=True)
+
+
 def test_fields_are_frozen():
     sc = Scenario()
     with pytest.raises(AttributeError):

@@ -298,17 +298,17 @@ class Scenario:
         return np.array([p[0], p[1], to_B + math.radians(s.heading_deg)])
 
     def to_dict(self) -> dict[str, Any]:
-        """The scenario as plain TOML/JSON-able data (tables as in the file)."""
+        """The scenario as plain TOML/JSON-able data (tables as in the file; declared ranges as [lo, hi])."""
         out: dict[str, Any] = {}
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name == "cameras":
                 out["camera"] = [_table_dict(c) for c in v]
-            elif f.name == "ranges":
-                if v:
-                    out["ranges"] = {path: [lo, hi] for path, lo, hi in v}
-            else:
+            elif f.name != "ranges":
                 out[f.name] = _table_dict(v)
+        for path, lo, hi in self.ranges:
+            table, key = path.split(".")
+            out[table][key] = [lo, hi]
         return out
 
 
@@ -354,8 +354,6 @@ def parse_scenario(text: str, source: str = "<string>", allow_ranges: bool = Fal
 
 def scenario_from_dict(data: dict[str, Any], allow_ranges: bool = False) -> Scenario:
     """Build a validated Scenario from nested plain data (as read from TOML or a record)."""
-    data = dict(data)
-    data.pop("ranges", None)  # records carry resolved values; ranges are re-read from files only
     ranges: list[tuple[str, float, float]] = []
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
@@ -395,6 +393,8 @@ def _build(cls: type, table: dict[str, Any], path: str, allow_ranges: bool, rang
             lo, hi = _convert(raw, tuple[float, float], fpath)
             if not lo <= hi:
                 raise ScenarioError(f"{fpath}: range [{lo}, {hi}] has min > max")
+            for end in (lo, hi):  # both ends must be valid values, not just the midpoint
+                _check(end, f.metadata["check"], fpath)
             ranges.append((fpath, lo, hi))
             value = 0.5 * (lo + hi)
         else:

@@ -1,0 +1,50 @@
+"""The sweep loop: run the trials the store lacks on a backend, store each as it finishes."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+from ncsm.experiments.backends import Backend
+from ncsm.experiments.progress import Progress
+from ncsm.experiments.spec import SweepSpec, trial_scenarios
+from ncsm.experiments.stats import sweep_summary
+from ncsm.experiments.store import SweepStore, read_sweep
+from ncsm.record import result_record
+from ncsm.scenario import Scenario
+from ncsm.sim import simulate
+
+
+def run_trial(scenario: Scenario) -> dict[str, Any]:
+    """One trial: simulate the resolved scenario, return its result record (runs in a worker)."""
+    return result_record(simulate(scenario))
+
+
+def run_sweep(
+    spec: SweepSpec,
+    store: SweepStore,
+    backend: Backend,
+    on_progress: Callable[[Progress], None],
+) -> Progress:
+    """Run every trial of ``spec`` not yet in ``store``, then write its summary; return where it stands.
+
+    ``on_progress`` is called once before the first trial and after each stored trial.
+    """
+    finished = store.finished()
+    pending = [k for k in range(spec.trials) if k not in finished]
+    start = time.monotonic()
+    p = Progress(total=spec.trials, done=len(finished), engaged=sum(finished.values()), ran_now=0, elapsed_s=0.0)
+    on_progress(p)
+    for k, record in backend.map_unordered(run_trial, trial_scenarios(spec, pending)):
+        store.add(k, record)
+        p = Progress(
+            total=p.total,
+            done=p.done + 1,
+            engaged=p.engaged + int(record["engaged"]),
+            ran_now=p.ran_now + 1,
+            elapsed_s=time.monotonic() - start,
+        )
+        on_progress(p)
+    store.write_summary(sweep_summary(read_sweep(store.directory).table, spec.trials))
+    return p

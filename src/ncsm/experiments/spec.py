@@ -1,0 +1,113 @@
+"""What a sweep is: a template scenario with ranges, a number of trials, a base seed; trial k's scenario.
+
+Trial k's randomness comes from child k of ``numpy.random.SeedSequence(base_seed).spawn(trials)``:
+its generator first draws the trial's ``[run] seed`` (which drives the nominal model's errors and
+the image noise inside ``simulate``) and then the declared ranges, in declaration order. So trial k
+depends only on (template, base_seed, k): not on the number of workers, nor on the order in which
+trials finish, nor on which trials were run before an interruption.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ncsm import __version__
+from ncsm.errors import ScenarioError
+from ncsm.experiments.errors import SweepError
+from ncsm.scenario import Scenario, draw_trial, load_scenario, scenario_from_dict
+
+SEED_LIMIT = 2**63 - 1  # trial seeds stay below this, so they fit TOML's and SQLite's signed 64-bit integers
+RELATIVE_START_FIELDS = ("start.distance", "start.bearing_deg", "start.heading_deg")
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """The inputs of one sweep. ``template.ranges`` holds the declared ranges."""
+
+    template: Scenario
+    trials: int
+    base_seed: int
+    source: str  # the scenario file as given on the command line (informational)
+    overrides: tuple[str, ...]  # the --set items, as given (informational; their effect is in template)
+
+    def manifest(self) -> dict[str, Any]:
+        """JSON-able description written into the sweep directory; ``identity`` is what a resume must match."""
+        return {
+            "identity": {
+                "template": self.template.to_dict(),
+                "ranges": [[path, lo, hi] for path, lo, hi in self.template.ranges],  # ordered: draw order
+                "trials": self.trials,
+                "base_seed": self.base_seed,
+                "ncsm_version": __version__,
+            },
+            "source": self.source,
+            "overrides": list(self.overrides),
+        }
+
+
+def load_spec(path: str | Path, trials: int, base_seed: int | None, overrides: Sequence[str]) -> SweepSpec:
+    """Read and check the inputs of ``ncsm sweep``. Raises ScenarioError or SweepError (one line each)."""
+    if trials < 1:
+        raise SweepError(f"--trials: must be >= 1, got {trials}")
+    template = load_scenario(path, allow_ranges=True)
+    for item in overrides:
+        template = apply_override(template, item)
+    _check_ranges(template)
+    seed = template.run.seed if base_seed is None else base_seed
+    if not 0 <= seed <= SEED_LIMIT:
+        raise SweepError(f"--seed: must be in [0, {SEED_LIMIT}], got {seed}")
+    return SweepSpec(template=template, trials=trials, base_seed=seed, source=str(path), overrides=tuple(overrides))
+
+
+def apply_override(template: Scenario, item: str) -> Scenario:
+    """``template`` with one ``TABLE.KEY=VALUE`` applied (VALUE in TOML syntax; a bare word is a string).
+
+    Ranges keep their declared order (it is the draw order); a new range goes last.
+    """
+    name, sep, text = item.partition("=")
+    table, dot, key = name.strip().partition(".")
+    if not sep or not dot or not key:
+        raise ScenarioError(f"--set {item}: expected TABLE.KEY=VALUE, e.g. control.base=arc")
+    if table == "camera":
+        raise ScenarioError(f"--set {item}: [[camera]] entries cannot be set from the command line; edit the file")
+    try:
+        value = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text.strip()
+    data = template.to_dict()  # ranges written back into their fields as [lo, hi]
+    data.setdefault(table, {})[key] = value
+    try:
+        updated = scenario_from_dict(data, allow_ranges=True)
+    except ScenarioError as e:
+        raise ScenarioError(f"--set {item}: {e}") from None
+    order = [path for path, _, _ in template.ranges]
+    ranges = sorted(updated.ranges, key=lambda r: order.index(r[0]) if r[0] in order else len(order))
+    return replace(updated, ranges=tuple(ranges))
+
+
+def _check_ranges(template: Scenario) -> None:
+    """Every range must have an effect (the loader already checked both ends of each)."""
+    for path, _, _ in template.ranges:
+        if template.start.pose is not None and path in RELATIVE_START_FIELDS:
+            raise ScenarioError(f"{path}: a range has no effect when start.pose is set; remove one of them")
+
+
+def trial_scenarios(spec: SweepSpec, trials: Iterable[int]) -> Iterator[tuple[int, Scenario]]:
+    """(k, resolved scenario of trial k) for each k in ``trials``."""
+    children = np.random.SeedSequence(spec.base_seed).spawn(spec.trials)
+    for k in trials:
+        yield k, trial_scenario(spec.template, children[k])
+
+
+def trial_scenario(template: Scenario, seed_sequence: np.random.SeedSequence) -> Scenario:
+    """The template resolved by the generator of ``seed_sequence``: run seed first, then the ranges."""
+    rng = np.random.default_rng(seed_sequence)
+    seed = int(rng.integers(0, SEED_LIMIT, endpoint=True))
+    sc = draw_trial(template, rng)
+    return replace(sc, run=replace(sc.run, seed=seed))

@@ -1,0 +1,94 @@
+"""Statistics of a sweep: the Wilson score interval and the Table-1-style tolerance table (pure functions)."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+Z_95 = 1.959963984540054  # standard normal quantile at 0.975 (two-sided 95 %)
+
+ERROR_COLUMNS = (  # (label, table column): the paper's Table 1 directions, then the norm
+    ("normal", "error_normal_mm"),
+    ("tangent_h", "error_tangent_h_mm"),
+    ("tangent_v", "error_tangent_v_mm"),
+    ("norm", "error_norm_mm"),
+)
+PAPER_TOLERANCE_MM = {"normal": 2.0, "tangent_h": 0.5, "tangent_v": 0.5}  # the paper's Table 1 (± mm)
+
+
+def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:
+    """Wilson score interval (no continuity correction) for a binomial proportion ``successes / n``."""
+    if not 0 <= successes <= n or n < 1:
+        raise ValueError(f"need 0 <= successes <= n and n >= 1, got {successes}/{n}")
+    p = successes / n
+    z2 = z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z / (1 + z2 / n) * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """Spread of one absolute error over the engaged trials, mm."""
+
+    n: int
+    mean: float
+    std: float  # sample standard deviation (ddof = 1; NaN for n < 2)
+    p95: float  # 95th percentile (linear interpolation between order statistics)
+    max: float
+
+
+def tolerance(errors_mm: np.ndarray) -> Tolerance:
+    """Mean, std, 95th percentile and max of ``|errors_mm|`` (NaN for an empty array)."""
+    a = np.abs(np.asarray(errors_mm, dtype=float))
+    if a.size == 0:
+        return Tolerance(0, math.nan, math.nan, math.nan, math.nan)
+    std = float(np.std(a, ddof=1)) if a.size > 1 else math.nan
+    return Tolerance(int(a.size), float(np.mean(a)), std, float(np.percentile(a, 95)), float(np.max(a)))
+
+
+def tolerance_table(table: dict[str, np.ndarray]) -> dict[str, Tolerance]:
+    """``tolerance`` of each error direction (``ERROR_COLUMNS``) over the engaged trials of a sweep table."""
+    engaged = table["engaged"].astype(bool)
+    return {label: tolerance(table[column][engaged]) for label, column in ERROR_COLUMNS}
+
+
+def within_paper_tolerance(table: dict[str, np.ndarray]) -> int:
+    """Engaged trials whose error is inside the paper's Table 1 tolerance in all three directions."""
+    inside = table["engaged"].astype(bool)
+    for label, column in ERROR_COLUMNS:
+        if label in PAPER_TOLERANCE_MM:
+            inside &= np.abs(table[column]) <= PAPER_TOLERANCE_MM[label]
+    return int(inside.sum())
+
+
+def status_counts(table: dict[str, np.ndarray]) -> dict[str, int]:
+    """Trials per status, most frequent first (ties by name)."""
+    counts = Counter(table["status"].tolist())
+    return dict(sorted(counts.items(), key=lambda sc: (-sc[1], sc[0])))
+
+
+def sweep_summary(table: dict[str, np.ndarray], trials: int) -> dict[str, Any]:
+    """JSON-able summary of a sweep table: counts, success rate with its 95 % Wilson interval, tolerances (mm).
+
+    Undefined values (no finished or no engaged trial) are None.
+    """
+    n = int(table["trial"].size)
+    k = int(table["engaged"].sum())
+    return {
+        "trials": trials,
+        "finished": n,
+        "engaged": k,
+        "statuses": status_counts(table),
+        "success_rate": k / n if n else None,
+        "success_rate_wilson_95": list(wilson_interval(k, n)) if n else None,
+        "within_paper_tolerance": within_paper_tolerance(table),
+        "tolerance_mm": {
+            label: {key: None if isinstance(v, float) and math.isnan(v) else v for key, v in asdict(t).items()}
+            for label, t in tolerance_table(table).items()
+        },
+    }

@@ -1,0 +1,199 @@
+"""The sweep store: one SQLite database, ``DIR/sweep.sqlite``, written as trials finish.
+
+Tables:
+  ``meta``    key ``manifest``: the sweep's inputs (JSON; ``SweepSpec.manifest``);
+  ``trials``  the analysis table, one row per finished trial (``ncsm.experiments.table.COLUMNS``);
+  ``records`` trial → its full result record (JSON text, DESIGN.md §3).
+Beside it, ``summary.json`` (``stats.sweep_summary``) is rewritten at the end of every completed run.
+
+Each trial's row and record go in one transaction, so after any interruption (Ctrl-C, ``kill -9``,
+power loss) a trial is either wholly stored or absent; a resumed sweep runs exactly the absent ones.
+Only the sweep process writes (workers return records to it); ``DIR/sweep.lock`` keeps a second
+sweep out of the same directory while one runs. The database is in WAL mode, so ``ncsm report``
+and pandas can read it while the sweep is writing.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import sqlite3
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from ncsm.experiments.errors import SweepError
+from ncsm.experiments.table import COLUMN_NAMES, COLUMNS, table_row
+from ncsm.record import write_record
+
+STORE_FILE = "sweep.sqlite"
+LOCK_FILE = "sweep.lock"
+SUMMARY_FILE = "summary.json"
+_NUMPY_TYPES = {"INTEGER": np.int64, "REAL": np.float64, "TEXT": np.str_}
+_IDENTITY_NAMES = {
+    "template": "a different scenario (file content or --set options)",
+    "ranges": "different ranges",
+    "trials": "a different --trials",
+    "base_seed": "a different --seed",
+    "ncsm_version": "a different ncsm version",
+}
+
+
+@dataclass(frozen=True)
+class SweepData:
+    """What a sweep directory holds, for analysis: its manifest and the trials table by column."""
+
+    manifest: dict[str, Any]
+    table: dict[str, np.ndarray]  # column name → (n,) array, rows ordered by trial
+
+
+class SweepStore:
+    """The store of one sweep directory, open for writing by this process (use as a context manager)."""
+
+    def __init__(self, directory: Path, manifest: dict[str, Any]) -> None:
+        """Create the store for ``manifest`` in ``directory``, or reopen it if it holds the same sweep.
+
+        Raises SweepError if the directory holds a different sweep, something that is not a sweep
+        store, or a sweep that another process is writing.
+        """
+        self.directory = directory
+        self.path = directory / STORE_FILE
+        self._con: sqlite3.Connection | None = None
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+            self._lock = _acquire_lock(directory / LOCK_FILE)
+        except OSError as e:
+            raise SweepError(f"--out {directory}: cannot use it ({e.strerror})") from None
+        try:
+            self._con = _connect(self.path, create=True)
+            self._con.execute("PRAGMA journal_mode=WAL")
+            self._con.execute("PRAGMA synchronous=FULL")
+            self._adopt(_json_plain(manifest))
+        except BaseException:
+            self.close()
+            raise
+
+    def _adopt(self, manifest: dict[str, Any]) -> None:
+        tables = {name for (name,) in self._con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        if not tables:
+            columns = ", ".join(f"{name} {sql_type}" for name, sql_type, _ in COLUMNS)
+            with _transaction(self._con):
+                self._con.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
+                self._con.execute(f"CREATE TABLE trials ({columns})")
+                self._con.execute("CREATE TABLE records (trial INTEGER PRIMARY KEY, record TEXT NOT NULL)")
+                self._con.execute("INSERT INTO meta VALUES ('manifest', ?)", (json.dumps(manifest),))
+            return
+        stored = _read_manifest(self._con, self.path)["identity"]
+        for key, what in _IDENTITY_NAMES.items():
+            was, now = stored.get(key), manifest["identity"][key]
+            if was != now:
+                values = "" if isinstance(now, (dict, list)) else f" ({was} then, {now} now)"
+                raise SweepError(
+                    f"{self.path}: holds a sweep with {what}{values}; resume with the same inputs or use another --out"
+                )
+
+    def finished(self) -> dict[int, bool]:
+        """Trials already stored: index → engaged."""
+        return {k: bool(e) for k, e in self._con.execute("SELECT trial, engaged FROM trials")}
+
+    def add(self, trial: int, record: dict[str, Any]) -> None:
+        """Store one finished trial (its analysis row and its full record) atomically."""
+        row = table_row(trial, record)
+        marks = ", ".join("?" for _ in COLUMN_NAMES)
+        with _transaction(self._con):
+            self._con.execute(f"INSERT INTO trials ({', '.join(COLUMN_NAMES)}) VALUES ({marks})", tuple(row.values()))
+            self._con.execute("INSERT INTO records VALUES (?, ?)", (trial, json.dumps(record)))
+
+    def write_summary(self, summary: dict[str, Any]) -> None:
+        """Write ``DIR/summary.json`` (atomically; replaced at the end of every completed run)."""
+        write_record(summary, self.directory / SUMMARY_FILE)
+
+    def close(self) -> None:
+        """Close the database and release the directory's lock."""
+        if self._con is not None:
+            self._con.close()
+            self._con = None
+        self._lock.close()
+
+    def __enter__(self) -> SweepStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def read_sweep(directory: str | Path) -> SweepData:
+    """Manifest and trials table of a sweep directory (the sweep may still be running or incomplete)."""
+    path = Path(directory) / STORE_FILE
+    con = _connect(path, create=False)
+    try:
+        manifest = _read_manifest(con, path)
+        rows = con.execute(f"SELECT {', '.join(COLUMN_NAMES)} FROM trials ORDER BY trial").fetchall()
+    finally:
+        con.close()
+    columns = list(zip(*rows, strict=True)) if rows else [()] * len(COLUMNS)
+    table = {
+        name: np.array(values, dtype=_NUMPY_TYPES[sql_type.split()[0]])
+        for (name, sql_type, _), values in zip(COLUMNS, columns, strict=True)
+    }
+    return SweepData(manifest=manifest, table=table)
+
+
+def read_records(directory: str | Path) -> dict[int, dict[str, Any]]:
+    """Every stored result record, by trial index (ascending)."""
+    path = Path(directory) / STORE_FILE
+    con = _connect(path, create=False)
+    try:
+        return {k: json.loads(text) for k, text in con.execute("SELECT trial, record FROM records ORDER BY trial")}
+    finally:
+        con.close()
+
+
+def _connect(path: Path, create: bool) -> sqlite3.Connection:
+    if not create and not path.is_file():
+        raise SweepError(f"{path.parent}: no sweep store ({STORE_FILE}) here; run `ncsm sweep ... --out DIR` first")
+    try:
+        con = sqlite3.connect(path, isolation_level=None, timeout=30.0)  # autocommit; explicit transactions
+        con.execute("SELECT name FROM sqlite_master").fetchall()  # fails here if the file is not a database
+    except sqlite3.DatabaseError as e:
+        raise SweepError(f"{path}: not a sweep store ({e})") from None
+    return con
+
+
+def _read_manifest(con: sqlite3.Connection, path: Path) -> dict[str, Any]:
+    try:
+        (text,) = con.execute("SELECT value FROM meta WHERE key = 'manifest'").fetchone()
+    except (sqlite3.DatabaseError, TypeError):
+        raise SweepError(f"{path}: not a sweep store (no manifest)") from None
+    return json.loads(text)
+
+
+@contextmanager
+def _transaction(con: sqlite3.Connection) -> Iterator[None]:
+    con.execute("BEGIN IMMEDIATE")
+    try:
+        yield
+    except BaseException:
+        con.execute("ROLLBACK")
+        raise
+    con.execute("COMMIT")
+
+
+def _acquire_lock(path: Path) -> TextIO:
+    """An exclusive advisory lock on ``path``, held while the returned file stays open (freed on any exit)."""
+    f = path.open("a")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.close()
+        raise SweepError(f"{path.parent}: another `ncsm sweep` is writing here") from None
+    return f
+
+
+def _json_plain(data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` as it reads back from JSON (tuples become lists), so comparisons are like for like."""
+    return json.loads(json.dumps(data))
