@@ -6,7 +6,11 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test docs clean
 
+# MuJoCo renders offscreen through EGL (Mesa's software rasteriser); set before mujoco is imported.
+export MUJOCO_GL ?= egl
+
 $(STAMP): pyproject.toml
+	bash tools/install_system_deps.sh
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet -e '.[test]'
 	touch $(STAMP)

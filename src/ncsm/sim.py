@@ -23,9 +23,7 @@ import numpy as np
 from ncsm.belief import Belief, make_belief
 from ncsm.control import make_controller
 from ncsm.control.interface import Command, Controller
-from ncsm.geometry import cart_to_world
-from ncsm.kinematics import tip_point
-from ncsm.plant.builtin import BuiltinPlant
+from ncsm.plant import make_plant
 from ncsm.scenario import Scenario
 from ncsm.sensors.vision import Encoders, IdealImager, VisionSensor, VisualSample
 
@@ -89,7 +87,7 @@ def simulate(
 
     dt = scenario.run.dt
     theta3_0 = math.radians(scenario.arm.limits_deg[1])  # start with the arm raised, out of the way
-    plant = BuiltinPlant(scenario.platform, scenario.motors, scenario.arm, dt, scenario.start_pose, theta3_0)
+    plant = make_plant(scenario, dt, scenario.start_pose, theta3_0)
     target_W = scenario.target.B
     imager = IdealImager(scenario.cameras, scenario.vision, rng_vision)
     vision = VisionSensor(imager, scenario.arm, scenario.vision, target_W, dt)
@@ -142,13 +140,11 @@ def simulate(
         plant.step(np.asarray(cmd.wheel_rates, dtype=float), ref, cmd.theta3_rate_ref)
         step += 1
 
-    pose = _frozen(plant.pose)
-    tip_K = tip_point(plant.theta3, scenario.arm.pivot, scenario.arm.length)
     final = FinalState(
-        pose=pose,
+        pose=_frozen(plant.pose),
         wheel_angles=_frozen(plant.wheel_angles),
         theta3=float(plant.theta3),
-        tip=_frozen(cart_to_world(pose, tip_K)),
+        tip=_frozen(plant.tip),
     )
     diagnostics = controller.diagnostics() if hasattr(controller, "diagnostics") else {}
     return SimResult(

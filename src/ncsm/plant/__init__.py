@@ -5,7 +5,20 @@ with exact discretisation of the linear electro-mechanical part. Derivation and
 assumptions: docs/dynamics.md.
 """
 
+from numpy.typing import ArrayLike
+
 from ncsm.plant.builtin import BuiltinPlant
 from ncsm.plant.interface import EnergyLedger, Plant
+from ncsm.scenario import Scenario
 
-__all__ = ["BuiltinPlant", "EnergyLedger", "Plant"]
+
+def make_plant(scenario: Scenario, dt: float, pose0: ArrayLike, theta3_0: float) -> Plant:
+    """The plant ``[plant] engine`` selects, at rest at ``pose0`` (x, y, φ in W) with the arm at θ3_0 (rad)."""
+    if scenario.plant.engine == "mujoco":
+        from ncsm.plant.mujoco_plant import MujocoPlant  # MuJoCo (and its GL) only when asked for
+
+        return MujocoPlant(scenario, dt, pose0, theta3_0)
+    return BuiltinPlant(scenario.platform, scenario.motors, scenario.arm, dt, pose0, theta3_0)
+
+
+__all__ = ["BuiltinPlant", "EnergyLedger", "Plant", "make_plant"]

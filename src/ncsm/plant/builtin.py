@@ -45,7 +45,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ncsm.kinematics import advance_pose, body_rates
+from ncsm.geometry import cart_to_world
+from ncsm.kinematics import advance_pose, body_rates, tip_point
 from ncsm.plant.arm import (
     ARM_ANGLE,
     ARM_CURRENT,
@@ -264,6 +265,11 @@ class BuiltinPlant:
     def theta3(self) -> float:
         """Arm angle θ3 (rad)."""
         return float(self._Xa[self._n, ARM_ANGLE])
+
+    @property
+    def tip(self) -> Array:
+        """(3,) the true tip A in W (m): the arm's kinematics at θ3 placed at the current pose (flat ground)."""
+        return cart_to_world(self.pose, tip_point(self.theta3, self._arm.pivot, self._arm.length))
 
     @property
     def theta3_rate(self) -> float:

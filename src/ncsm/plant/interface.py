@@ -109,6 +109,11 @@ class Plant(Protocol):
         """Energy bookkeeping since the start."""
         ...
 
+    @property
+    def tip(self) -> Array:
+        """(3,) the arm's true tip A in W (m), by the plant's own kinematics."""
+        ...
+
     def step(self, wheel_rate_cmd: ArrayLike, theta3_ref: float, theta3_rate_ref: float) -> None:
         """Advance one dt with wheel-rate set points (2,) rad/s and arm reference θ3_r (rad), θ̇3_r (rad/s)."""
         ...

@@ -1,0 +1,121 @@
+"""MujocoPlant's offscreen frames: orientation, where scene points land, the principal point and image axes.
+
+Centroids are measured with NumPy (and scipy.ndimage.label to keep neighbouring
+blobs apart), independently of ncsm.vision. Skipped only if MuJoCo cannot be imported.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from numpy.typing import ArrayLike
+from scipy.ndimage import label
+
+from ncsm.geometry import world_to_cart
+from ncsm.kinematics import arm_points
+from ncsm.plant.mujoco_plant import MujocoPlant  # sets MUJOCO_GL before MuJoCo is imported
+from ncsm.scenario import Camera, Scenario
+from ncsm.sensors.camera import CameraModel, project
+
+pytest.importorskip("mujoco", reason="MuJoCo is not installed (pip install mujoco==4.0.1)")
+
+SC = Scenario()
+CUE_UNOCCLUDED = (0, 2)  # cue 1 sits below the rod (perpendicular −0.02 m): the rod hides part of it from above
+BRIGHT = 200  # grey level: cues and the marker centre are 255, wall ≈ 158, rod ≈ 115, ground ≈ 77
+
+
+def bright_centroid(grey: np.ndarray, around: ArrayLike, half: int = 12) -> np.ndarray:
+    """(u, v) px of the bright blob nearest ``around``: the pixels above BRIGHT connected to each other in a window
+    of (2 half + 1)² px about it, weighted by their excess over BRIGHT (so a neighbouring blob cannot pull it)."""
+    u0, v0 = (round(float(c)) for c in around)
+    patch = grey[v0 - half:v0 + half + 1, u0 - half:u0 + half + 1].astype(float)
+    labels, n = label(patch > BRIGHT)
+    if n == 0:
+        return np.array([np.nan, np.nan])
+    v, u = np.mgrid[v0 - half:v0 + half + 1, u0 - half:u0 + half + 1]
+    d2 = np.where(labels > 0, (u - around[0]) ** 2 + (v - around[1]) ** 2, np.inf)
+    nearest = labels.flat[np.argmin(d2)]
+    w = np.where(labels == nearest, patch - BRIGHT, 0.0)
+    return np.array([np.sum(w * u), np.sum(w * v)]) / w.sum()
+
+
+@pytest.fixture(scope="module")
+def plant() -> Iterator[MujocoPlant]:
+    p = MujocoPlant(SC, 1e-3, SC.start_pose, math.radians(20.0))
+    yield p
+    p.close()
+
+
+def test_frames_are_8_bit_in_the_camera_resolution_top_row_first(plant):
+    rgb, grey = plant.render(0), plant.render_grey(0)
+    W, H = SC.cameras[0].resolution
+    assert rgb.shape == (H, W, 3) and rgb.dtype == np.uint8
+    assert grey.shape == (H, W) and grey.dtype == np.uint8
+    np.testing.assert_allclose(grey, rgb @ [0.299, 0.587, 0.114], atol=0.5 + 1e-4)  # BT.601 luma, rounded
+    # The cameras look down at the wall 3.8 m ahead: wall above, ground below, not the other way round.
+    assert grey[100].mean() > grey[H - 1].mean() + 50
+
+
+@pytest.mark.parametrize("theta3_deg", [-15.0, 20.0, 45.0])
+def test_cues_and_target_render_where_the_true_cameras_project_them(theta3_deg):
+    th = math.radians(theta3_deg)
+    plant = MujocoPlant(SC, 1e-3, SC.start_pose, th)  # rendered at t = 0: the state is exactly the start
+    cues_K = arm_points(th, SC.arm.pivot, SC.arm.cues)
+    B_K = world_to_cart(plant.pose, SC.target.B)
+    for i, cam in enumerate(SC.cameras):
+        grey = plant.render_grey(i)
+        model = CameraModel.from_config(cam)
+        uv, seen = project(model, cues_K)
+        assert seen.all()
+        for j in CUE_UNOCCLUDED:
+            np.testing.assert_allclose(bright_centroid(grey, uv[j]), uv[j], atol=0.3)  # measured ≤ 0.19 px
+        uv_B, _ = project(model, B_K)
+        np.testing.assert_allclose(bright_centroid(grey, uv_B, half=5), uv_B, atol=1.0)  # 3 px marker; measured ≤ 0.36
+        # Without the rod, the cue below it is whole again and lands where it should too.
+        without = plant.render_grey(i, link=False)
+        np.testing.assert_allclose(bright_centroid(without, uv[1]), uv[1], atol=0.3)
+        if theta3_deg > 0.0:  # seen from the mast, the rod hides part of it (up to 2.7 px at 50°)
+            assert np.linalg.norm(bright_centroid(grey, uv[1]) - uv[1]) > 0.5
+    plant.close()
+
+
+def aimed_cameras(target_K: np.ndarray, principal: tuple[float, float], turn_deg: float) -> tuple[Camera, ...]:
+    """A camera aimed at ``target_K``, the same turned left by ``turn_deg``, and the same pitched down by it."""
+    position = np.array([-0.35, 0.25, 0.90])
+    d = target_K - position
+    yaw, pitch = math.degrees(math.atan2(d[1], d[0])), math.degrees(math.atan2(-d[2], math.hypot(d[0], d[1])))
+    base = Camera(position=tuple(position), look_at=None, principal_px=principal)
+    return (replace(base, rotation_deg=(yaw, pitch, 0.0)), replace(base, rotation_deg=(yaw + turn_deg, pitch, 0.0)),
+            replace(base, rotation_deg=(yaw, pitch + turn_deg, 0.0)))
+
+
+def test_principal_point_and_image_axes():
+    """On the optical axis → the principal point (off-centre here); turn left → moves right; pitch down → moves up.
+
+    The expected positions come from the rotations alone, not from ``project``, which is checked after.
+    """
+    th = math.radians(20.0)
+    tip_cue = arm_points(th, SC.arm.pivot, SC.arm.cues)[2]
+    principal = (600.0, 520.25)
+    cams = aimed_cameras(tip_cue, principal, 2.0)
+    np.testing.assert_allclose(cams[0].R_KC[:, 2], (tip_cue - cams[0].position) / np.linalg.norm(tip_cue - cams[0].position),
+                               atol=1e-12)
+    plant = MujocoPlant(replace(SC, cameras=cams), 1e-3, SC.start_pose, th)
+    try:
+        on_axis = bright_centroid(plant.render_grey(0), np.array(principal))
+        np.testing.assert_allclose(on_axis, principal, atol=0.3)
+        shift = SC.cameras[0].focal_px * math.tan(math.radians(2.0))  # ≈ 34.9 px for a turn about the camera's own axis
+        level = math.hypot(*cams[0].R_KC[:2, 2])  # cos(pitch): the turn is about the vertical, not the camera's y
+        turned = bright_centroid(plant.render_grey(1), np.add(principal, (shift * level, 0.0)))
+        assert turned[0] - principal[0] == pytest.approx(shift * level, abs=1.0) and abs(turned[1] - principal[1]) < 1.0
+        pitched = bright_centroid(plant.render_grey(2), np.subtract(principal, (0.0, shift)))
+        assert pitched[1] - principal[1] == pytest.approx(-shift, abs=0.5) and abs(pitched[0] - principal[0]) < 0.5
+        for i, cam in enumerate(cams[1:], start=1):  # and exactly where the pinhole model says
+            uv, _ = project(CameraModel.from_config(cam), tip_cue)
+            np.testing.assert_allclose(bright_centroid(plant.render_grey(i), uv), uv, atol=0.3)
+    finally:
+        plant.close()
