@@ -61,7 +61,7 @@ def test_project_back_project_round_trip(u, v, depth, k1, k2):
 def _sensor(seed: int, vision: Vision, dt: float = 0.001) -> VisionSensor:
     sc = Scenario()
     imager = IdealImager(sc.cameras, vision, np.random.default_rng(seed))
-    return VisionSensor(imager, sc.arm, vision, sc.target.B, dt)
+    return VisionSensor(imager, sc.arm, vision, sc.target, dt)
 
 
 def _drive(sensor: VisionSensor, n_steps: int):

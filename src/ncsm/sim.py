@@ -23,9 +23,9 @@ import numpy as np
 from ncsm.belief import Belief, make_belief
 from ncsm.control import make_controller
 from ncsm.control.interface import Command, Controller
-from ncsm.plant import make_plant
+from ncsm.plant import Plant, make_plant
 from ncsm.scenario import Scenario
-from ncsm.sensors.vision import Encoders, IdealImager, VisionSensor, VisualSample
+from ncsm.sensors.vision import Encoders, IdealImager, Imager, VisionSensor, VisualSample
 
 
 @dataclass(frozen=True)
@@ -59,6 +59,17 @@ class SimResult:
     diagnostics: dict  # whatever the controller reports (read-only use)
 
 
+def make_imager(scenario: Scenario, plant: Plant, rng: np.random.Generator) -> Imager:
+    """The imager ``[vision] mode`` selects: ideal projection, or frames + detection. In rendered mode the
+    frames come from the plant's own cameras when it has them (MuJoCo), else from ncsm's renderer."""
+    if scenario.vision.mode == "ideal":
+        return IdealImager(scenario.cameras, scenario.vision, rng)
+    from ncsm.vision import RenderedImager  # OpenCV only when asked for
+
+    source = getattr(plant, "render_grey", None)
+    return RenderedImager(scenario.cameras, scenario.vision, rng, frame_source=source)
+
+
 def _frozen(a: np.ndarray) -> np.ndarray:
     """A read-only copy, so results cannot be altered after the run."""
     a = np.array(a)
@@ -88,9 +99,8 @@ def simulate(
     dt = scenario.run.dt
     theta3_0 = math.radians(scenario.arm.limits_deg[1])  # start with the arm raised, out of the way
     plant = make_plant(scenario, dt, scenario.start_pose, theta3_0)
-    target_W = scenario.target.B
-    imager = IdealImager(scenario.cameras, scenario.vision, rng_vision)
-    vision = VisionSensor(imager, scenario.arm, scenario.vision, target_W, dt)
+    imager = make_imager(scenario, plant, rng_vision)
+    vision = VisionSensor(imager, scenario.arm, scenario.vision, scenario.target, dt)
 
     n_steps = round(scenario.run.duration_s / dt)
     control_every = round(1.0 / (scenario.control.rate_hz * dt))

@@ -13,7 +13,8 @@ Phases (``Command.phase``):
    tip's trace in both cameras).
    ``probe``: once, when the error first falls below ``probe_px``, the arm
    moves to just beside the estimated θ3* and sweeps slowly toward it, so
-   the C models get samples at the terminus before the last base steps.
+   the C models get samples at the terminus, then retracts (out of B's way)
+   before the last base steps.
 4. ``engage``: pure CSM for the arm: θ3* from camera-space coincidence in both
    cameras, a quintic θ3_r(t) toward it, re-estimation of C with each new
    sample (weighted toward θ3*), re-solve, and a smooth upgrade of the plan.
@@ -125,12 +126,15 @@ class CSMManeuver:
                 self.missing = 0
             else:
                 self.missing += 1
-        if self.missing >= self.cfg.lost_frames and self.phase != "engage":
+        # B must stay in view while the base moves on it; the arm may hide it while probing or engaging.
+        if self.missing >= self.cfg.lost_frames and self.phase in ("approach", "settle", "step"):
             return self._command(t, (0.0, 0.0), status="lost-target")
         handler = getattr(self, f"_phase_{self.phase}")
         return handler(t, encoders, samples)
 
     def _enter(self, phase: str, t: float) -> None:
+        if phase == "settle" and self.phase == "probe":
+            self.missing = 0  # frames hidden by the probing arm do not count
         self.phase = phase
         self.t_phase = t
         self.frames = []
@@ -239,9 +243,13 @@ class CSMManeuver:
             self.probe_sweeping = True
             return self._command(t, (0.0, 0.0))
         last_taken = samples[-1].t_taken if samples else -math.inf
-        if last_taken >= self.arm_plan.t0 + self.arm_plan.T:
+        if not self.probed and last_taken >= self.arm_plan.t0 + self.arm_plan.T:
+            # Samples at the terminus are in; retract the arm (it would hide B and sits millimetres
+            # from the surface) before the last base steps.
             self.probed = True
             self.est.calibrate_focal(self.theta3_goal)
+            self.arm_plan = self.arm_plan.replan(t, self.rest, 0.3, self.cfg.arm_rate)
+        if self.probed and self.arm_plan.done(t):
             self._enter("settle", t)
         return self._command(t, (0.0, 0.0))
 

@@ -19,9 +19,9 @@ from typing import Protocol
 
 import numpy as np
 
-from ncsm.geometry import world_to_cart
+from ncsm.geometry import rot_z, world_to_cart
 from ncsm.kinematics import arm_points
-from ncsm.scenario import Arm, Camera, Vision
+from ncsm.scenario import Arm, Camera, Target, Vision
 from ncsm.sensors.camera import CameraModel, project
 
 
@@ -52,10 +52,11 @@ class VisualSample:
 class Imager(Protocol):
     """What turns the true scene at one instant into detected image points (truth side)."""
 
-    def measure(self, cues_K: np.ndarray, B_K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def measure(self, cues_K: np.ndarray, B_K: np.ndarray, normal_K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Detected cue images (n_cameras, n_cues, 2) and target images (n_cameras, 2), px; NaN where missed.
 
-        cues_K (n_cues, 3) and B_K (3,) are the true cue centres and target in K, m.
+        cues_K (n_cues, 3) and B_K (3,) are the true cue centres and target in K, m; normal_K (3,) is the
+        target surface's outward normal in K (the marker's orientation, for imagers that draw it).
         """
         ...
 
@@ -74,7 +75,7 @@ class IdealImager:
         uvs, vis = zip(*(project(cam, p_K) for cam in self._cams), strict=True)
         return np.stack(uvs), np.stack(vis)
 
-    def measure(self, cues_K: np.ndarray, B_K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def measure(self, cues_K: np.ndarray, B_K: np.ndarray, normal_K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         cues_uv, cues_vis = self.image(cues_K)
         target_uv, target_vis = self.image(B_K)
         return self._corrupt(cues_uv, cues_vis), self._corrupt(target_uv, target_vis)
@@ -89,11 +90,13 @@ class IdealImager:
 class VisionSensor:
     """Frame timing, latency queue and encoder pairing around an ``Imager``. Owned by the simulation."""
 
-    def __init__(self, imager: Imager, arm: Arm, vision: Vision, target_W: np.ndarray, dt: float) -> None:
+    def __init__(self, imager: Imager, arm: Arm, vision: Vision, target: Target, dt: float) -> None:
         self._imager = imager
         self._pivot = np.array(arm.pivot, dtype=float)
         self._cues_L = np.array(arm.cues, dtype=float)
-        self._target_W = np.array(target_W, dtype=float)
+        self._target_W = target.B
+        normal = np.array(target.normal, dtype=float)
+        self._normal_W = normal / np.linalg.norm(normal)
         self._latency_steps = round(vision.latency_s / dt)
         self._dt = dt
         self._frame_period = 1.0 / vision.rate_hz
@@ -109,7 +112,8 @@ class VisionSensor:
         t = step * self._dt
         cues_K = arm_points(theta3, self._pivot, self._cues_L)
         B_K = world_to_cart(pose, self._target_W)
-        cues_uv, target_uv = self._imager.measure(cues_K, B_K)
+        normal_K = rot_z(-pose[2]) @ self._normal_W
+        cues_uv, target_uv = self._imager.measure(cues_K, B_K, normal_K)
         enc = Encoders(t=t, wheel_angles=np.array(wheel_angles, dtype=float), theta3=float(theta3))
         sample = VisualSample(
             t_taken=t, t_delivered=t + self._latency_steps * self._dt, cues_uv=cues_uv, target_uv=target_uv, encoders=enc

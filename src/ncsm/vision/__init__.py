@@ -1,0 +1,42 @@
+"""Real images in the loop: the built-in renderer, the OpenCV detector and the rendering imager.
+
+See docs/vision.md for the image model, the detector and the measured figures.
+"""
+
+from ncsm.vision.detect import (
+    DEFAULT_CONFIG,
+    Blob,
+    Detection,
+    DetectorConfig,
+    as_grey,
+    correct_sphere_offsets,
+    detect,
+    draw_detections,
+    estimate_noise,
+    sphere_half_angle,
+    sphere_half_angle_from_size,
+)
+from ncsm.vision.imager import Frame, RenderedImager
+from ncsm.vision.render import RING_INNER_RATIO, SUPERSAMPLE, Exposure, VisionError, render_frame, render_optical
+
+__all__ = [
+    "DEFAULT_CONFIG",
+    "RING_INNER_RATIO",
+    "SUPERSAMPLE",
+    "Blob",
+    "Detection",
+    "DetectorConfig",
+    "Exposure",
+    "Frame",
+    "RenderedImager",
+    "VisionError",
+    "as_grey",
+    "correct_sphere_offsets",
+    "detect",
+    "draw_detections",
+    "estimate_noise",
+    "render_frame",
+    "render_optical",
+    "sphere_half_angle",
+    "sphere_half_angle_from_size",
+]

@@ -1,0 +1,545 @@
+"""The detector: sub-pixel cue and target centroids in any 8-bit frame (OpenCV).
+
+The detector knows the *appearance* of the features, not how the frame was
+drawn: cues are bright round blobs on a darker background; the target marker is
+a dark blob whose centre is bright (a dark ring around a bright dot). Grey
+(H, W) or colour (H, W, 3|4) uint8 frames are accepted (colour: the rounded
+mean of the first three channels, so the channel order does not matter).
+
+Steps (image coordinates (u, v) = (column, row) in px, integers at pixel centres):
+
+1. **Noise and threshold.** The sensor noise σ is estimated from horizontal
+   pixel differences (median absolute deviation over every 32nd row); the
+   candidate threshold is T = max(threshold_sigma·σ, min_contrast) grey levels.
+2. **Regions.** On a COARSE× smaller image (block means: the noise drops by
+   COARSE, blobs of a few px keep their contrast) pixels that differ by T/2 from
+   a feature-skipping box mean of ``background_px`` (the local background) mark
+   the regions worth a look; each becomes a padded box at full resolution (the
+   whole frame is searched every time, so a feature is found wherever it is).
+3. **Components.** In each region the pixels brighter (darker) than the local
+   background (the coarse one, interpolated) by T form bright (dark)
+   8-connected components. A bright component that falls apart above half its
+   peak is two or more touching cues: each part becomes a blob of its own (its
+   weights then start at half the peak).
+4. **Centroid.** Each blob is refined in a window of its bounding box plus
+   ``margin_px``: background = median of the window's border; weights
+   w = max(s − t, 0) with s = I − background for a bright blob and |I − background|
+   for a dark one (the marker's bright centre counts too), t = weight_fraction·T,
+   on the blob's own and on unlabelled pixels (pixels of any other component get
+   0, so a close neighbour does not pull). The centroid is the w-weighted mean.
+   The weights vanish continuously at the blob's edge, which keeps the sub-pixel
+   "pixel locking" of thresholded centroids small, and the weight map of a
+   symmetric blob is symmetric, so blur does not bias it.
+5. **Target.** Dark blobs whose centre (3×3 mean) is brighter than
+   −target_centre_ratio × their darkness and not more elongated than
+   ``max_target_aspect``; a bright blob at the centre and inside the marker's box
+   is its dot. With a prediction the nearest within ``target_gate_px`` is taken,
+   otherwise the one of largest flux. A marker overlapped by another bright blob of
+   feature size (a cue in front of it) is reported missing: its centroid would be
+   biased.
+6. **Cues.** Bright blobs not more elongated than ``max_aspect`` and not cut by
+   the frame (or region) edge. With predictions: optimal assignment (Hungarian)
+   of blobs to predictions within each cue's gate (``cue_gates_px`` or
+   ``gate_px``); a blob within ``gate_px`` of two predictions, one of which got no
+   blob, could be either cue and is given to neither. Without predictions the cues
+   lie along the link in a known order, so M blobs are accepted only if they are
+   the *only* chain among the candidates: ordered along their principal axis, none
+   farther than ``chain_perpendicular`` × length from it, consecutive gaps at least
+   ``chain_min_gap`` × length, radii within ``chain_size_ratio``; the tip end is
+   the one along ``tip_direction_uv``. Otherwise all cues are reported missing.
+
+Missing features are NaN. Perspective: the centroid of a sphere's image is not
+the image of its centre; ``correct_sphere_offsets`` maps centroids to projected
+centres given the silhouette half-angle (``sphere_half_angle`` from a distance,
+``sphere_half_angle_from_size`` from the blob's measured radius).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import linear_sum_assignment
+
+from ncsm.sensors.camera import CameraModel, project, undistort_normalized
+from ncsm.vision.render import Box, VisionError, boxes_overlap, merge_boxes
+
+Array = NDArray[np.float64]
+
+COARSE = 4  # block size of the coarse image on which candidates are located
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Thresholds and gates of ``detect`` (px and grey levels)."""
+
+    threshold_sigma: float = 5.0  # candidate threshold in units of the estimated noise σ
+    min_contrast: float = 12.0  # grey levels: floor of the candidate threshold
+    weight_fraction: float = 0.5  # centroid weights: contrast minus this × the candidate threshold
+    background_px: int = 31  # side of the box-mean background on the coarse image that locates candidate regions
+    margin_px: int = 3  # refinement window margin beyond a component's bounding box
+    min_area_px: int = 4  # smallest component kept
+    max_aspect: float = 1.4  # cues: largest ratio of the principal axes (a sphere image: ≤ 1/cos θ ≈ 1.3 at the corners)
+    max_target_aspect: float = 4.0  # target: a circle seen obliquely is an elongated ellipse
+    target_centre_ratio: float = 0.5  # target centre must be brighter than −ratio × its darkness
+    gate_px: float = 10.0  # cue gate around a prediction
+    target_gate_px: float = 40.0  # target gate around a prediction
+    tip_direction_uv: tuple[float, float] = (0.0, -1.0)  # rough image direction from the first cue to the last
+    chain_perpendicular: float = 0.15  # geometric association: largest distance from the chain axis / length
+    chain_min_gap: float = 0.2  # geometric association: smallest gap between consecutive cues / length
+    chain_size_ratio: float = 1.5  # geometric association: largest ratio of cue radii
+    max_chain_candidates: int = 10  # geometric association: blobs of largest flux considered
+
+
+DEFAULT_CONFIG = DetectorConfig()
+
+
+@dataclass(frozen=True)
+class Blob:
+    """One connected component above threshold, refined. Contrasts in grey levels, lengths in px."""
+
+    uv: Array  # (2,) weighted centroid
+    polarity: int  # +1 brighter than the background, −1 darker
+    flux: float  # sum of the centroid weights (grey levels · px²)
+    peak: float  # largest 3×3-mean contrast in the blob's polarity (≥ 0)
+    radius_px: float  # equivalent radius of the area above half the peak
+    aspect: float  # ratio of the principal axes of the weighted second moments (≥ 1)
+    centre_contrast: float  # signed I − background at the centroid (3×3 mean)
+    box: Box  # component bounding box [x0, x1) × [y0, y1)
+    truncated: bool  # touches the frame or search-region edge
+
+
+@dataclass(frozen=True)
+class Detection:
+    """What ``detect`` found in one frame. NaN / −1 where a feature is missing.
+
+    cues_uv (M, 2) and target_uv (2,) px; cue_blobs (M,) and target_blob index
+    ``blobs`` (every candidate found); the predictions used (NaN when none) and
+    the estimated noise σ (grey levels) are kept for drawing and diagnostics.
+    """
+
+    cues_uv: Array
+    target_uv: Array
+    cue_blobs: tuple[int, ...]
+    target_blob: int
+    blobs: tuple[Blob, ...]
+    predicted_cues_uv: Array
+    predicted_target_uv: Array
+    noise_sigma: float
+
+    @property
+    def cues_radius_px(self) -> Array:
+        """(M,) equivalent radius of each detected cue's blob, NaN where missing."""
+        return np.array([self.blobs[i].radius_px if i >= 0 else np.nan for i in self.cue_blobs])
+
+
+def detect(
+    image: ArrayLike,
+    n_cues: int,
+    predicted_cues_uv: ArrayLike | None = None,
+    predicted_target_uv: ArrayLike | None = None,
+    config: DetectorConfig = DEFAULT_CONFIG,
+    cue_gates_px: ArrayLike | None = None,
+) -> Detection:
+    """Detect the ``n_cues`` cues (in link order) and the target marker in an 8-bit frame.
+
+    predicted_cues_uv (n_cues, 2) px gates the cue association (a NaN row: that
+    cue is not looked for); None: the cues are associated by their chain geometry.
+    cue_gates_px (n_cues,) overrides ``config.gate_px`` per cue (a tracker widens
+    the gate of a cue it has not seen for a while). predicted_target_uv (2,) px
+    gates the target. Raises VisionError on a bad frame or shape.
+    """
+    grey = as_grey(image)
+    pred_cues = _prediction(predicted_cues_uv, (n_cues, 2), "predicted_cues_uv", allow_nan=True)
+    pred_target = _prediction(predicted_target_uv, (2,), "predicted_target_uv", allow_nan=False)
+    gates = np.full(n_cues, config.gate_px) if cue_gates_px is None else np.asarray(cue_gates_px, dtype=float)
+    if gates.shape != (n_cues,):
+        raise VisionError(f"cue_gates_px must have shape ({n_cues},), got {gates.shape}")
+    sigma = estimate_noise(grey)
+    threshold = max(config.threshold_sigma * sigma, config.min_contrast)
+    regions, background = _regions(grey, threshold, config)
+    blobs = tuple(b for region in regions for b in _find_blobs(grey, background, region, threshold, config))
+    target_blob, dots = _choose_target(blobs, pred_target, config)
+    candidates = [
+        i for i, b in enumerate(blobs) if b.polarity > 0 and not b.truncated and b.aspect <= config.max_aspect and i not in dots
+    ]
+    if pred_cues is not None:
+        cue_blobs = _assign(blobs, candidates, pred_cues, gates, config.gate_px)
+    else:
+        cue_blobs = _chain(blobs, candidates, n_cues, config)
+    cues_uv = np.array([blobs[i].uv if i >= 0 else (np.nan, np.nan) for i in cue_blobs], dtype=float).reshape(n_cues, 2)
+    target_uv = blobs[target_blob].uv.copy() if target_blob >= 0 else np.full(2, np.nan)
+    return Detection(
+        cues_uv=cues_uv,
+        target_uv=target_uv,
+        cue_blobs=tuple(int(i) for i in cue_blobs),
+        target_blob=target_blob,
+        blobs=blobs,
+        predicted_cues_uv=np.full((n_cues, 2), np.nan) if pred_cues is None else pred_cues,
+        predicted_target_uv=np.full(2, np.nan) if pred_target is None else pred_target,
+        noise_sigma=sigma,
+    )
+
+
+def as_grey(image: ArrayLike) -> NDArray[np.uint8]:
+    """A uint8 frame (H, W) or (H, W, 3|4) as grey levels uint8 (H, W); colour → rounded mean of the first three channels."""
+    a = np.asarray(image)
+    if a.dtype != np.uint8:
+        raise VisionError(f"frame must be 8-bit (uint8), got {a.dtype}")
+    if a.ndim == 2:
+        return a
+    if a.ndim == 3 and a.shape[2] in (3, 4):
+        return cv2.transform(np.ascontiguousarray(a[..., :3]), np.full((1, 3), 1.0 / 3.0))
+    raise VisionError(f"frame must be (H, W) or (H, W, 3|4), got shape {a.shape}")
+
+
+def estimate_noise(grey: NDArray[np.uint8]) -> float:
+    """Sensor noise σ (grey levels): MAD of horizontal differences over every 32nd row, / √2."""
+    rows = grey[::32].astype(np.float32)
+    d = (rows[:, 1:] - rows[:, :-1]).ravel()
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
+
+
+def sphere_half_angle(radius_m: ArrayLike, distance_m: ArrayLike) -> Array:
+    """Half-angle (rad) of a sphere's silhouette cone: asin(R / D), D the distance from the optical centre."""
+    return np.arcsin(np.asarray(radius_m, dtype=float) / np.asarray(distance_m, dtype=float))
+
+
+def sphere_half_angle_from_size(cam: CameraModel, uv: ArrayLike, radius_px: ArrayLike) -> Array:
+    """Half-angle (rad) of a sphere's silhouette from the equivalent radius √(ab) (px) of its image at ``uv``.
+
+    The image of a sphere of half-angle β whose centre is θ off the optical axis
+    is an ellipse with √(ab) ≈ f sin β / cos^{3/2} θ (small β); distortion ignored.
+    """
+    m = undistort_normalized(cam, uv)
+    cos_theta = 1.0 / np.sqrt(1.0 + np.sum(m * m, axis=-1))
+    return np.arcsin(np.clip(np.asarray(radius_px, dtype=float) * cos_theta**1.5 / cam.focal_px, 0.0, 1.0))
+
+
+def correct_sphere_offsets(cam: CameraModel, uv: ArrayLike, half_angle: ArrayLike) -> Array:
+    """Projected sphere centres (..., 2) px from the centroids ``uv`` of their images.
+
+    Exact for the pinhole: the silhouette cone of half-angle β around a centre
+    θ off the optical axis cuts the image plane in an ellipse whose centre (its
+    area centroid) lies radially at tan θ_e = ½(tan(θ + β) + tan(θ − β)) in
+    normalised coordinates, i.e. sin 2θ = tan θ_e (cos 2θ + cos 2β), solved for θ:
+    2θ = atan(tan θ_e) + asin(tan θ_e cos 2β / √(1 + tan² θ_e)). With radial
+    distortion the correction is applied in undistorted coordinates (approximate).
+    """
+    m = undistort_normalized(cam, uv)
+    rho = np.sqrt(np.sum(m * m, axis=-1))
+    cos2b = np.cos(2.0 * np.asarray(half_angle, dtype=float))
+    theta = 0.5 * (np.arctan(rho) + np.arcsin(rho * cos2b / np.sqrt(1.0 + rho * rho)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(rho > 0.0, np.tan(theta) / rho, 1.0)
+    m_c = m * scale[..., None]
+    p_C = np.concatenate([m_c, np.ones((*m_c.shape[:-1], 1))], axis=-1)
+    return project(cam, p_C @ cam.R_KC.T + cam.p_KO)[0]
+
+
+# ---------------------------------------------------------------- internals
+
+
+def _prediction(p: ArrayLike | None, shape: tuple[int, ...], name: str, allow_nan: bool) -> Array | None:
+    """A prediction as a float array of ``shape``: finite, or (if allowed) with whole rows NaN; None passes."""
+    if p is None:
+        return None
+    a = np.array(p, dtype=float)
+    if a.shape != shape:
+        raise VisionError(f"{name} must have shape {shape}, got {a.shape}")
+    nan = np.isnan(a)
+    partial_rows = nan.any(axis=-1) & ~nan.all(axis=-1)
+    if np.isinf(a).any() or partial_rows.any() or (nan.any() and not allow_nan):
+        raise VisionError(f"{name} must be finite{' (or NaN in whole rows)' if allow_nan else ''}, got {a.tolist()}")
+    return a
+
+
+def _regions(grey: NDArray[np.uint8], threshold: float, config: DetectorConfig) -> tuple[list[Box], NDArray[np.float32]]:
+    """Disjoint boxes around everything that differs from its local background, and that background (coarse, padded).
+
+    Found on a COARSE× smaller image: block means of COARSE × COARSE pixels keep
+    a blob's contrast (for blobs of a few px and more) and cut the noise by
+    COARSE. The background is a box mean of ``background_px`` that skips the
+    pixels it finds to be features and their neighbours (normalised convolution,
+    twice); the coarse threshold is half the fine one.
+    """
+    H, W = grey.shape
+    h, w = H // COARSE, W // COARSE
+    coarse = cv2.resize(grey[: h * COARSE, : w * COARSE], (w, h), interpolation=cv2.INTER_AREA).astype(np.float32)
+    k = max(config.background_px // COARSE, 1) | 1
+    background = cv2.blur(coarse, (k, k), borderType=cv2.BORDER_REFLECT)
+    for _ in range(2):  # features (and a cell around them) out of the mean, twice: a cluster raises the first mean
+        feature = cv2.dilate((np.abs(coarse - background) > 0.5 * threshold).astype(np.uint8), np.ones((3, 3), np.uint8))
+        keep = (feature == 0).astype(np.float32)
+        support = cv2.blur(keep, (k, k), borderType=cv2.BORDER_REFLECT)
+        mean = cv2.blur(coarse * keep, (k, k), borderType=cv2.BORDER_REFLECT) / np.maximum(support, 1e-6)
+        background = np.where(support > 0.0, mean, background)
+    mask = (np.abs(coarse - background) > 0.5 * threshold).astype(np.uint8)
+    n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    pad = 2 * config.margin_px + COARSE
+    boxes = [
+        (max(COARSE * x - pad, 0), max(COARSE * y - pad, 0), min(COARSE * (x + bw) + pad, W), min(COARSE * (y + bh) + pad, H))
+        for x, y, bw, bh, _ in (tuple(int(v) for v in st) for st in stats[1:n])
+    ]
+    return merge_boxes(boxes), np.pad(background, 1, mode="edge")
+
+
+def _local_background(padded: NDArray[np.float32], region: Box) -> NDArray[np.float32]:
+    """The coarse background (padded by one cell) interpolated bilinearly onto the pixels of ``region``."""
+    x0, y0, x1, y1 = region
+    px0, py0 = x0 // COARSE, y0 // COARSE  # padded cell index i covers pixels [(i − 1)·COARSE, i·COARSE)
+    px1, py1 = min(x1 // COARSE + 3, padded.shape[1]), min(y1 // COARSE + 3, padded.shape[0])
+    block = padded[py0:py1, px0:px1]
+    fine = cv2.resize(block, (block.shape[1] * COARSE, block.shape[0] * COARSE), interpolation=cv2.INTER_LINEAR)
+    ox, oy = x0 - (px0 - 1) * COARSE, y0 - (py0 - 1) * COARSE
+    return fine[oy : oy + y1 - y0, ox : ox + x1 - x0]
+
+
+def _find_blobs(
+    grey: NDArray[np.uint8], background: NDArray[np.float32], region: Box, threshold: float, config: DetectorConfig
+) -> list[Blob]:
+    """Refined bright and dark components of ``grey`` inside ``region``, against the coarse local ``background``."""
+    x0, y0, x1, y1 = region
+    sub = grey[y0:y1, x0:x1].astype(np.float32)
+    diff = sub - _local_background(background, region)
+    blobs = []
+    for polarity in (1, -1):
+        n, labels, stats, _ = cv2.connectedComponentsWithStats((polarity * diff > threshold).astype(np.uint8), connectivity=8)
+        for i in range(1, n):
+            if stats[i, 4] < config.min_area_px:
+                continue
+            parts = _split(sub, labels, i, config) if polarity > 0 else None
+            for lab, j, level in parts or [(labels, i, config.weight_fraction * threshold)]:
+                blob = _refine(sub, lab, j, region, polarity, level, config)
+                if blob is not None:
+                    blobs.append(blob)
+    return blobs
+
+
+def _split(
+    sub: NDArray[np.float32], labels: NDArray[np.int32], label: int, config: DetectorConfig
+) -> list[tuple[NDArray[np.int32], int, float]] | None:
+    """Touching cues: the parts of bright component ``label`` above half its peak, if there are several; else None.
+
+    Half the peak above the background around the component (its window's border
+    median). Returns (label map, label, weight threshold) per part; in each map
+    the other parts and every other component are excluded (−1 or their label).
+    """
+    comp = labels == label
+    ys, xs = np.nonzero(comp)
+    m = config.margin_px
+    win = sub[max(ys.min() - m, 0) : ys.max() + m + 1, max(xs.min() - m, 0) : xs.max() + m + 1]
+    base = float(np.median(_border(win)))
+    level = 0.5 * (float(sub[comp].max()) - base)
+    n, parts, stats, _ = cv2.connectedComponentsWithStats((comp & (sub - base > level)).astype(np.uint8), connectivity=8)
+    big = [k for k in range(1, n) if stats[k, 4] >= config.min_area_px]
+    if len(big) < 2:
+        return None
+    merged = np.where(comp, parts, -1).astype(np.int32)
+    return [(merged, k, level) for k in big]
+
+
+def _border(a: NDArray[np.float32]) -> NDArray[np.float32]:
+    """The pixels on the edge of a 2-D window."""
+    return np.concatenate([a[0], a[-1], a[1:-1, 0], a[1:-1, -1]])
+
+
+def _refine(
+    sub: NDArray[np.float32],
+    labels: NDArray[np.int32],
+    label: int,
+    region: Box,
+    polarity: int,
+    threshold: float,
+    config: DetectorConfig,
+) -> Blob | None:
+    """Background-subtracted, thresholded-weight centroid and shape of component ``label`` of region ``sub``.
+
+    Weights w = max(signal − threshold, 0) on the component's own pixels and on
+    unlabelled ones (0); pixels with any other label are excluded. None if no
+    pixel stands above its window's background by the threshold.
+    """
+    ys, xs = np.nonzero(labels == label)
+    by, bx, ey, ex = int(ys.min()), int(xs.min()), int(ys.max()) + 1, int(xs.max()) + 1
+    h, w = sub.shape
+    m = config.margin_px
+    wx0, wy0, wx1, wy1 = max(bx - m, 0), max(by - m, 0), min(ex + m, w), min(ey + m, h)
+    win = sub[wy0:wy1, wx0:wx1]
+    lab = labels[wy0:wy1, wx0:wx1]
+    contrast = polarity * (win - np.median(_border(win)))
+    own = (lab == label) | (lab == 0)
+    signal = contrast if polarity > 0 else np.abs(contrast)  # a dark marker's bright centre counts too
+    weights = np.where(own, np.maximum(signal - threshold, 0.0), 0.0).astype(float)
+    flux = float(weights.sum())
+    if flux <= 0.0:
+        return None
+    yy, xx = np.mgrid[wy0:wy1, wx0:wx1].astype(float)
+    cu, cv = float((weights * xx).sum() / flux), float((weights * yy).sum() / flux)
+    du, dv = xx - cu, yy - cv
+    suu, suv, svv = (weights * du * du).sum(), (weights * du * dv).sum(), (weights * dv * dv).sum()
+    ev = np.linalg.eigvalsh(np.array([[suu, suv], [suv, svv]]) / flux)
+    aspect = float(np.sqrt(ev[1] / ev[0])) if ev[0] > 0.0 else np.inf
+    smooth = cv2.blur(contrast, (3, 3), borderType=cv2.BORDER_REPLICATE)
+    peak = float(smooth[lab == label].max())
+    radius = float(np.sqrt(np.count_nonzero(own & (contrast > 0.5 * peak)) / np.pi))
+    ci = min(max(round(cv) - wy0, 0), wy1 - wy0 - 1)
+    cj = min(max(round(cu) - wx0, 0), wx1 - wx0 - 1)
+    ox, oy = region[0], region[1]
+    return Blob(
+        uv=np.array([cu + ox, cv + oy]),
+        polarity=polarity,
+        flux=flux,
+        peak=peak,
+        radius_px=radius,
+        aspect=aspect,
+        centre_contrast=float(polarity * smooth[ci, cj]),
+        box=(ox + bx, oy + by, ox + ex, oy + ey),
+        truncated=bx == 0 or by == 0 or ex == w or ey == h,
+    )
+
+
+def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: DetectorConfig) -> tuple[int, set[int]]:
+    """Index of the target blob (−1 if none or occluded) and the indices of the bright dots inside any marker."""
+    markers = [
+        i
+        for i, b in enumerate(blobs)
+        if b.polarity < 0
+        and not b.truncated
+        and b.aspect <= config.max_target_aspect
+        and b.centre_contrast >= -config.target_centre_ratio * b.peak
+    ]
+    dots = {
+        j
+        for i in markers
+        for j, d in enumerate(blobs)
+        if d.polarity > 0 and np.linalg.norm(d.uv - blobs[i].uv) <= 0.4 * blobs[i].radius_px and _contains(blobs[i].box, d.box)
+    }
+    if not markers:
+        return -1, dots
+    if predicted is not None:
+        dist = [np.linalg.norm(blobs[i].uv - predicted) for i in markers]
+        best = int(np.argmin(dist))
+        if dist[best] > config.target_gate_px:
+            return -1, dots
+        chosen = markers[best]
+    else:
+        chosen = max(markers, key=lambda i: blobs[i].flux)
+    box = _grow(blobs[chosen].box, config.margin_px)
+    size = 4.0 * blobs[chosen].radius_px  # an occluder is a feature-sized blob, not a bright stretch of background
+    occluded = any(
+        b.polarity > 0 and j not in dots and b.radius_px <= size and boxes_overlap(b.box, box) for j, b in enumerate(blobs)
+    )
+    return (-1 if occluded else chosen), dots
+
+
+def _assign(blobs: tuple[Blob, ...], candidates: list[int], predicted: Array, gates: Array, gate: float) -> list[int]:
+    """Blob index per predicted cue by optimal assignment within each cue's gate; −1 where none or ambiguous.
+
+    Ambiguity is judged at the base ``gate``: a blob within it of two predictions,
+    one of which got no blob, could be either cue and is given to neither.
+    """
+    out = [-1] * len(predicted)
+    if not candidates:
+        return out
+    uv = np.array([blobs[i].uv for i in candidates])
+    dist = np.linalg.norm(predicted[:, None, :] - uv[None, :, :], axis=-1)  # NaN for a cue without prediction
+    inside = dist <= gates[:, None]
+    rows, cols = linear_sum_assignment(np.where(inside, dist, 1e6))
+    owner = {}
+    for r, c in zip(rows, cols, strict=True):
+        if inside[r, c]:
+            out[r] = candidates[c]
+            owner[c] = r
+    for r in range(len(predicted)):
+        if out[r] < 0:
+            for c in np.flatnonzero(dist[r] <= gate):
+                if c in owner:  # r's blob went to another cue: nobody can tell whose it is
+                    out[owner[c]] = -1
+    return out
+
+
+def _chain(blobs: tuple[Blob, ...], candidates: list[int], n_cues: int, config: DetectorConfig) -> list[int]:
+    """Blob index per cue in link order if exactly one chain of n_cues blobs fits; else all −1."""
+    if n_cues == 0:
+        return []
+    top = sorted(candidates, key=lambda i: -blobs[i].flux)[: config.max_chain_candidates]
+    tip = np.asarray(config.tip_direction_uv, dtype=float)
+    chains = []
+    for combo in itertools.combinations(top, n_cues):
+        uv = np.array([blobs[i].uv for i in combo])
+        radii = np.array([blobs[i].radius_px for i in combo])
+        if radii.max() > config.chain_size_ratio * radii.min():
+            continue
+        centred = uv - uv.mean(axis=0)
+        axis = np.linalg.svd(centred, full_matrices=False)[2][0] if n_cues > 1 else tip
+        along, perp = centred @ axis, centred @ np.array([-axis[1], axis[0]])
+        order = np.argsort(along)
+        length = along[order[-1]] - along[order[0]]
+        if n_cues > 1 and (
+            length <= 0.0
+            or np.abs(perp).max() > config.chain_perpendicular * length
+            or np.diff(along[order]).min() < config.chain_min_gap * length
+        ):
+            continue
+        if (uv[order[-1]] - uv[order[0]]) @ tip < 0.0:
+            order = order[::-1]
+        chains.append([combo[k] for k in order])
+    return chains[0] if len(chains) == 1 else [-1] * n_cues
+
+
+def _contains(outer: Box, inner: Box) -> bool:
+    return outer[0] <= inner[0] and outer[1] <= inner[1] and inner[2] <= outer[2] and inner[3] <= outer[3]
+
+
+def _grow(box: Box, m: int) -> Box:
+    return box[0] - m, box[1] - m, box[2] + m, box[3] + m
+
+
+def draw_detections(image: ArrayLike, detection: Detection, scale: int = 1) -> NDArray[np.uint8]:
+    """A BGR picture (H·scale, W·scale, 3) of a frame with what ``detect`` found drawn on it (read-only use).
+
+    Green circles numbered 1…M: the cues in link order; magenta circle and cross:
+    the target; red circles: other blobs left unassociated (distractors, rejected
+    shapes); yellow crosses: the predictions used as gates.
+    ``scale`` enlarges the frame (nearest neighbour) so sub-pixel marks can be seen.
+    """
+    grey = as_grey(image)
+    big = cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST) if scale > 1 else grey
+    out = cv2.cvtColor(big, cv2.COLOR_GRAY2BGR)
+    shift = 4
+
+    def pt(uv: Array) -> tuple[int, int]:
+        p = ((np.asarray(uv) + 0.5) * scale - 0.5) * (1 << shift)
+        return round(float(p[0])), round(float(p[1]))
+
+    def circle(uv: Array, radius: float, colour: tuple[int, int, int]) -> None:
+        cv2.circle(out, pt(uv), round(radius * scale * (1 << shift)), colour, 1, cv2.LINE_AA, shift)
+
+    def cross(uv: Array, size: float, colour: tuple[int, int, int]) -> None:
+        d = size * scale * (1 << shift)
+        cu, cv = pt(uv)
+        cv2.line(out, (int(cu - d), cv), (int(cu + d), cv), colour, 1, cv2.LINE_AA, shift)
+        cv2.line(out, (cu, int(cv - d)), (cu, int(cv + d)), colour, 1, cv2.LINE_AA, shift)
+
+    used = {*detection.cue_blobs, detection.target_blob}
+    marker = detection.blobs[detection.target_blob].box if detection.target_blob >= 0 else None
+    for i, b in enumerate(detection.blobs):
+        if i not in used and not (marker is not None and _contains(marker, b.box)):  # the marker's dot is part of it
+            circle(b.uv, b.radius_px + 2.0, (0, 0, 255))
+    for p in (*detection.predicted_cues_uv, detection.predicted_target_uv):
+        if np.all(np.isfinite(p)):
+            cross(p, 3.0, (0, 255, 255))
+    for k, i in enumerate(detection.cue_blobs):
+        if i >= 0:
+            b = detection.blobs[i]
+            circle(b.uv, b.radius_px + 2.0, (0, 255, 0))
+            x, y = pt(b.uv + np.array([b.radius_px + 3.0, -(b.radius_px + 3.0)]))
+            cv2.putText(out, str(k + 1), (x >> shift, y >> shift), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 255, 0), 1, cv2.LINE_AA)
+    if detection.target_blob >= 0:
+        b = detection.blobs[detection.target_blob]
+        circle(b.uv, b.radius_px + 3.0, (255, 0, 255))
+        cross(b.uv, b.radius_px + 5.0, (255, 0, 255))
+    return out
