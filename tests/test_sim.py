@@ -121,3 +121,22 @@ def test_cli_run_json_round_trip(tmp_path: Path):
     g.write_text(json.dumps(rec["scenario"]))
     again = result_record(simulate(scenario_from_dict(json.loads(g.read_text()))))
     assert again["final_state"] == rec["final_state"]
+
+
+def test_estimation_failure_ends_the_run_as_aborted_with_a_record():
+    from ncsm.errors import EstimationError
+
+    class Failing:
+        def __init__(self, belief):
+            pass
+
+        def update(self, t, encoders, samples):
+            if t >= 0.5:
+                raise EstimationError("no usable samples")
+            return Command(t, (1.0, 1.0), 0.5, 0.0, phase="x")
+
+    res = simulate(SHORT, controller_factory=Failing)
+    rec = result_record(res)
+    assert rec["status"] == "aborted" and not rec["engaged"]
+    assert rec["message"].startswith("estimation failed at t = 0.500 s")
+    assert res.time_s == pytest.approx(0.5)

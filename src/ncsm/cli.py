@@ -50,15 +50,58 @@ def _write_outputs(result: SimResult, rec: dict, out: Path, figures: bool) -> No
         plots.history(result, out / "history.png")
 
 
+def _save_frames(saved: dict[str, tuple], names: list[str], folder: Path) -> None:
+    """Each kept frame with its detections drawn, whole and as a 3× zoom on the detected features."""
+    import cv2
+    import numpy as np
+
+    from ncsm.vision import draw_detections
+
+    folder.mkdir(parents=True, exist_ok=True)
+    zoom = 3
+    for label, frames in saved.items():
+        for name, frame in zip(names, frames, strict=True):
+            cv2.imwrite(str(folder / f"{name}_{label}.png"), draw_detections(frame.image, frame.detection))
+            pts = np.vstack([frame.detection.cues_uv, frame.detection.target_uv[None]])
+            pts = pts[np.all(np.isfinite(pts), axis=1)]
+            if len(pts):
+                H, W = frame.image.shape[:2]
+                u0, v0 = np.maximum(pts.min(0) - 40, 0).astype(int)
+                u1, v1 = np.minimum(pts.max(0) + 40, [W, H]).astype(int)
+                big = draw_detections(frame.image, frame.detection, scale=zoom)
+                cv2.imwrite(str(folder / f"{name}_{label}_zoom.png"), big[v0 * zoom : v1 * zoom, u0 * zoom : u1 * zoom])
+
+
+FRAME_TIMES_S = (0.0, 4.0, 10.0)  # demo pictures: the start, the end of the sweep, the approach (and the last frame)
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     sc = Scenario()
-    print("ncsm demo: default scenario", flush=True)
-    result = simulate(sc)
-    rec = result_record(result)
     out = Path(args.out)
+    if args.plant == "mujoco":
+        sc = replace(sc, plant=replace(sc.plant, engine="mujoco"), vision=replace(sc.vision, mode="rendered"))
+        print("ncsm demo: default scenario on the MuJoCo plant, its rendered frames through the OpenCV detector "
+              "(about 2-3 minutes on 2 CPU cores)", flush=True)
+    else:
+        print("ncsm demo: default scenario", flush=True)
+    saved: dict[str, tuple] = {}
+
+    def keep_frames(t: float, imager) -> None:
+        frames = getattr(imager, "last_frames", ())
+        if not frames:
+            return
+        for t_want in FRAME_TIMES_S:
+            if t_want <= t < t_want + 0.034 and f"t{t_want:04.1f}" not in saved:
+                saved[f"t{t_want:04.1f}"] = frames
+        saved["last"] = frames
+
+    result = simulate(sc, on_frame=keep_frames)
+    rec = result_record(result)
     _write_outputs(result, rec, out, figures=True)
+    if saved:
+        _save_frames(saved, [c.name for c in sc.cameras], out / "frames")
     print(_summary(rec, result))
-    print(f"wrote {out}/result.json, top_view.png, camera_space.png, history.png")
+    print(f"wrote {out}/result.json, top_view.png, camera_space.png, history.png" + (", frames/*.png" if saved else ""))
     return 0
 
 
@@ -87,6 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     d = sub.add_parser("demo", help="run the default scenario and draw its figures")
     d.add_argument("--out", default="ncsm-demo", help="output directory (default: ./ncsm-demo)")
+    d.add_argument("--plant", choices=("builtin", "mujoco"), default="builtin",
+                   help="mujoco: run on the MuJoCo plant with its rendered frames through the detector")
     d.set_defaults(func=_cmd_demo)
     r = sub.add_parser("run", help="run one maneuver from a scenario file")
     r.add_argument("scenario", help="scenario TOML file (the empty file is the default scenario)")

@@ -30,6 +30,7 @@ def result_record(result: SimResult) -> dict[str, Any]:
     e = engagement_error_m(result.final.tip, B, sc.target.frame) * 1e3
     return {
         "status": result.status,
+        "message": result.message,
         "engaged": result.status in ENGAGED_STATUSES,
         "error_mm": {
             "normal": float(e[0]),

@@ -213,6 +213,9 @@ class Control:
     reduction: Literal["normal", "pinv"] = fld(
         "normal", "", "servo-trace: reduce the 4×2 Jacobian by projection on the trace normals (2×2) or by its pseudo-inverse"
     )
+    focal: Literal["estimate", "nominal"] = fld(
+        "estimate", "", "flattening's focal length: estimated from the sweep's perspective, or the nominal f0 as is"
+    )
     gain: float = fld(0.8, "1/s", "base servo gain: error decays as exp(−gain·t) until the speed limits bind", "positive")
     sweep_s: float = fld(4.0, "s", "duration of the pre-planned arm sweep (the 'sufficiently rich' motion)", "positive")
     arm_rate: float = fld(0.5, "rad/s", "peak arm rate of the engagement trajectory", "positive")

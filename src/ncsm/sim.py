@@ -23,6 +23,7 @@ import numpy as np
 from ncsm.belief import Belief, make_belief
 from ncsm.control import make_controller
 from ncsm.control.interface import Command, Controller
+from ncsm.errors import EstimationError
 from ncsm.plant import Plant, make_plant
 from ncsm.scenario import Scenario
 from ncsm.sensors.vision import Encoders, IdealImager, Imager, VisionSensor, VisualSample
@@ -45,6 +46,7 @@ class SimResult:
     scenario: Scenario
     belief: Belief
     status: str
+    message: str  # why the run ended, when the status alone does not say
     time_s: float
     t: np.ndarray  # (n,) s, control ticks
     pose: np.ndarray  # (n, 3) true
@@ -66,7 +68,10 @@ def make_imager(scenario: Scenario, plant: Plant, rng: np.random.Generator) -> I
         return IdealImager(scenario.cameras, scenario.vision, rng)
     from ncsm.vision import RenderedImager  # OpenCV only when asked for
 
-    source = getattr(plant, "render_grey", None)
+    render = getattr(plant, "render_grey", None)
+    # The arm's rod is left out of MuJoCo's frames, as ncsm's renderer draws only cues and marker: the
+    # default cue below the rod is partly hidden by it from the mast cameras (docs/mujoco.md).
+    source = None if render is None else (lambda k: render(k, link=False))
     return RenderedImager(scenario.cameras, scenario.vision, rng, frame_source=source)
 
 
@@ -90,8 +95,13 @@ def simulate(
     scenario: Scenario,
     controller_factory: ControllerFactory = make_controller,
     progress: Callable[[float], None] | None = None,
+    on_frame: Callable[[float, Imager], None] | None = None,
 ) -> SimResult:
-    """Run one maneuver of ``scenario`` and return its immutable result."""
+    """Run one maneuver of ``scenario`` and return its immutable result.
+
+    ``progress(t)`` is called every 100 control ticks; ``on_frame(t, imager)`` after each frame is taken
+    (to save rendered pictures, say; it must not alter the imager).
+    """
     rng_model, rng_vision = seed_streams(scenario.run.seed)
     belief = make_belief(scenario, rng_model)
     controller = controller_factory(belief)
@@ -116,18 +126,24 @@ def simulate(
     phases: list[tuple[float, str]] = []
     samples: list[VisualSample] = []
     cmd: Command | None = None
-    status = "timeout"
+    status, message = "timeout", ""
     step = 0
     while step <= n_steps:
         t = step * dt
         if vision.capture_due(step):
             vision.capture(step, plant.pose, plant.wheel_angles, plant.theta3)
+            if on_frame is not None:
+                on_frame(t, imager)
         delivered = vision.deliver(step)
         tick = step % control_every == 0
         if tick or delivered or cmd is None:
             samples.extend(delivered)
             enc = Encoders(t=t, wheel_angles=plant.wheel_angles.copy(), theta3=plant.theta3)
-            cmd = controller.update(t, enc, delivered)
+            try:
+                cmd = controller.update(t, enc, delivered)
+            except EstimationError as e:  # the controller cannot go on: end the run, keep the record
+                status, message = "aborted", f"estimation failed at t = {t:.3f} s: {e}"
+                break
             if not phases or phases[-1][1] != cmd.phase:
                 phases.append((t, cmd.phase))
         ref = cmd.theta3_ref + cmd.theta3_rate_ref * (t - cmd.t)
@@ -161,6 +177,7 @@ def simulate(
         scenario=scenario,
         belief=belief,
         status=status,
+        message=message,
         time_s=step * dt,
         t=_frozen(rec_t[:k]),
         pose=_frozen(rec_pose[:k]),

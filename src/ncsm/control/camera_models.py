@@ -103,9 +103,12 @@ class CameraSpaceEstimator:
         """Replace each camera's f0 by the focal length the samples' perspective implies (``estimate_focal``).
 
         Uses every sample with uniform weight (the widest depth spread); the
-        nominal f is only the starting bracket. Removes the nominal focal
+        nominal f is only the starting bracket. Does nothing with
+        ``[control] focal = "nominal"``. Removes the nominal focal
         error's effect on flattening instead of living with it.
         """
+        if self.b.control.focal == "nominal":
+            return
         for c in range(len(self.b.cameras)):
             P, x, _, ref = self._problem(c, theta3_terminal)
             self.focal_px[c] = estimate_focal(P, x, self._initial(c, ref), ref, self.b.cameras[c].focal_px).focal_px
