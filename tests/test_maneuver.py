@@ -142,7 +142,7 @@ def _run(sc: Scenario, capture: list | None = None):
 
 
 def test_no_bias_in_the_method_exact_models_no_noise():
-    """σ = 0 and exact nominal models: the error is the method's own, < 0.05 mm (measured 0.019 mm)."""
+    """σ = 0 and exact nominal models: the error is the method's own, < 0.05 mm (measured 0.019 mm: 0.017 / 0.002 / −0.008)."""
     sc = replace(SC, model=EXACT, vision=replace(SC.vision, noise_px=0.0))
     rec = result_record(_run(sc))
     assert rec["status"] == "engaged"
@@ -153,8 +153,8 @@ def test_no_bias_in_the_method_exact_models_no_noise():
 def test_each_strategy_engages_default_scenario_within_table_1(base):
     """Default scenario, σ = 0.1 px, default model errors: engaged inside the paper's Table 1.
 
-    Measured (seed 0): servo-trace +0.197/+0.004/+0.097 mm, servo-horizontal +0.192/+0.031/+0.078,
-    arc −0.054/−0.027/−0.042 (normal/tangent_h/tangent_v). Bounds: Table 1 (±2.0, ±0.5, ±0.5 mm).
+    Measured (seed 0): servo-trace +0.182/+0.023/+0.056 mm, servo-horizontal +0.300/+0.028/+0.096,
+    arc +0.005/+0.005/−0.011 (normal/tangent_h/tangent_v). Bounds: Table 1 (±2.0, ±0.5, ±0.5 mm).
     """
     capture: list = []
     res = _run(replace(SC, control=replace(SC.control, base=base)), capture)
