@@ -8,7 +8,7 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from ncsm.kinematics import advance_pose, turning_radius
+from ncsm.kinematics import advance_pose, pose_derivative, turning_radius
 from ncsm.plant.builtin import BuiltinPlant
 from ncsm.plant.interface import Plant
 from ncsm.scenario import Arm, Motors, Platform
@@ -141,3 +141,11 @@ def test_bad_step_size_and_start_angle_are_rejected():
         BuiltinPlant(P, M, A, 3e-4, (0, 0, 0), 0.0)
     with pytest.raises(ValueError, match="joint limits"):
         BuiltinPlant(P, M, A, 1e-3, (0, 0, 0), math.radians(80.0))
+
+
+def test_paper_kinematics_is_the_derivative_of_the_exact_arc_step():
+    """pose_derivative (the paper's nonholonomic constraints) equals the rate of advance_pose for a small step."""
+    r, b, h = 0.075, 0.40, 1e-6
+    for pose, rates in (([0.3, -1.0, 0.7], [2.0, 3.0]), ([0.0, 0.0, -2.0], [-1.0, 4.0]), ([1.0, 2.0, 0.0], [3.0, 3.0])):
+        fd = (advance_pose(np.array(pose), h * np.array(rates), r, b) - np.array(pose)) / h
+        np.testing.assert_allclose(fd, pose_derivative(np.array(pose), np.array(rates), r, b), rtol=1e-5, atol=1e-9)

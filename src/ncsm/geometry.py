@@ -111,7 +111,3 @@ def target_frame(normal_W: ArrayLike) -> Array:
     t2 = np.cross(n, t1)
     return np.stack([n, t1, t2])
 
-
-def wrap_angle(a: ArrayLike) -> Array:
-    """Angle(s) wrapped to (−π, π]."""
-    return -((-np.asarray(a, dtype=float) + np.pi) % (2 * np.pi) - np.pi)

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 
 @dataclass(frozen=True)
 class Quintic:
@@ -29,11 +27,6 @@ class Quintic:
         a4 = (-30 * h + (16 * v0) * T + (3 * acc0) * T**2) / (2 * T**4)
         a5 = (12 * h - (6 * v0) * T - acc0 * T**2) / (2 * T**5)
         return cls(t0, T, (q0, v0, 0.5 * acc0, a3, a4, a5))
-
-    @classmethod
-    def hold(cls, t0: float, q: float) -> Quintic:
-        """Stay at q."""
-        return cls(t0, 0.0, (q, 0.0, 0.0, 0.0, 0.0, 0.0))
 
     @property
     def goal(self) -> float:
@@ -63,8 +56,3 @@ class Quintic:
         T = max(remaining, min_duration, 1.875 * abs(goal - q) / max_rate + abs(v) / max_rate)
         return Quintic.between(t, T, q, v, acc, goal)
 
-
-def peak_rate(plan: Quintic, n: int = 201) -> float:
-    """Largest |θ̇| along the plan (sampled), rad/s."""
-    ts = plan.t0 + np.linspace(0.0, plan.T, n)
-    return max(abs(plan.evaluate(float(t))[1]) for t in ts)
