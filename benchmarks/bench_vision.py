@@ -14,12 +14,13 @@ target by a prediction 3 px off.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from ncsm.geometry import rot_z, world_to_cart
 from ncsm.kinematics import arm_points
-from ncsm.scenario import Scenario
+from ncsm.scenario import Scenario, Start
 from ncsm.sensors.camera import CameraModel, project
 from ncsm.vision import (
     RenderedImager,
@@ -40,15 +41,13 @@ def random_scene(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.n
     """Cue centres (3, 3), B and the wall normal in K for a random joint angle and default-sweep start."""
     theta3 = rng.uniform(*np.radians(SC.arm.limits_deg))
     cues_K = arm_points(theta3, SC.arm.pivot, SC.arm.cues)
-    n_W = np.array(SC.target.normal, dtype=float)
-    B_W = SC.target.B.copy()
-    B_W[2] = rng.uniform(0.25, 0.60)
-    bearing = np.arctan2(n_W[1], n_W[0]) + np.radians(rng.uniform(-30.0, 30.0))
-    p = B_W[:2] + rng.uniform(2.0, 5.0) * np.array([np.cos(bearing), np.sin(bearing)])
-    phi = np.arctan2(B_W[1] - p[1], B_W[0] - p[0]) + np.radians(rng.uniform(-15.0, 15.0))
-    pose = np.array([p[0], p[1], phi])
-    normal_K = rot_z(-phi) @ n_W
-    return cues_K, world_to_cart(pose, B_W), normal_K
+    height = rng.uniform(0.25, 0.60)
+    bearing, distance, heading = rng.uniform(-30.0, 30.0), rng.uniform(2.0, 5.0), rng.uniform(-15.0, 15.0)
+    sc = replace(SC, start=Start(distance=distance, bearing_deg=bearing, heading_deg=heading),
+                 target=replace(SC.target, height=height))
+    pose = sc.start_pose
+    normal_K = rot_z(-pose[2]) @ np.array(sc.target.normal, dtype=float)
+    return cues_K, world_to_cart(pose, sc.target.B), normal_K
 
 
 def timing(n: int = 60) -> None:

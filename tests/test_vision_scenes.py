@@ -9,11 +9,13 @@ of a planar circle (a finely sampled projected polygon).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from ncsm.geometry import rot_z, world_to_cart
 from ncsm.kinematics import arm_points
-from ncsm.scenario import Scenario
+from ncsm.scenario import Scenario, Start
 from ncsm.sensors.camera import CameraModel, project, to_camera_frame
 
 SC = Scenario()
@@ -29,13 +31,17 @@ def cues_at(theta3: float) -> np.ndarray:
 
 def random_target(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """B and the wall normal in K for a random start of the default sweep ranges."""
-    n_W = np.array(SC.target.normal, dtype=float)
-    B_W = SC.target.B.copy()
-    B_W[2] = rng.uniform(0.25, 0.60)
-    bearing = np.arctan2(n_W[1], n_W[0]) + np.radians(rng.uniform(-30.0, 30.0))
-    p = B_W[:2] + rng.uniform(2.0, 5.0) * np.array([np.cos(bearing), np.sin(bearing)])
-    phi = np.arctan2(B_W[1] - p[1], B_W[0] - p[0]) + np.radians(rng.uniform(-15.0, 15.0))
-    return world_to_cart(np.array([p[0], p[1], phi]), B_W), rot_z(-phi) @ n_W
+    sc, pose = random_start(rng)
+    return world_to_cart(pose, sc.target.B), rot_z(-pose[2]) @ np.array(sc.target.normal, dtype=float)
+
+
+def random_start(rng: np.random.Generator) -> tuple[Scenario, np.ndarray]:
+    """A default scenario with a start drawn from the default sweep ranges, and its start pose (x, y, φ) in W."""
+    height = rng.uniform(0.25, 0.60)
+    bearing, distance, heading = rng.uniform(-30.0, 30.0), rng.uniform(2.0, 5.0), rng.uniform(-15.0, 15.0)
+    sc = replace(SC, start=Start(distance=distance, bearing_deg=bearing, heading_deg=heading),
+                 target=replace(SC.target, height=height))
+    return sc, sc.start_pose
 
 
 def sphere_image_centre(cam: CameraModel, center_K: np.ndarray, radius: float) -> np.ndarray:
