@@ -24,7 +24,7 @@ from ncsm.experiments.errors import SweepError
 from ncsm.experiments.progress import Progress, format_duration, render_progress, render_summary
 from ncsm.experiments.runner import run_trial
 from ncsm.experiments.spec import load_spec, trial_scenarios
-from ncsm.experiments.store import STORE_FILE, SUMMARY_FILE, SweepStore, read_records, read_sweep
+from ncsm.experiments.store import STORE_FILE, SUMMARY_FILE, SweepStore, read_records, read_runs, read_sweep
 from ncsm.experiments.table import COLUMN_NAMES, table_row
 from ncsm.scenario import load_scenario, scenario_from_dict
 
@@ -289,6 +289,10 @@ def test_ctrl_c_and_kill_9_then_resume_lose_nothing_and_repeat_nothing(quick, tm
     assert _sweep(quick, "--trials", n, "--out", reference) == 0
     _assert_same_sweep(out, reference)
     assert sorted(read_records(out)) == list(range(n))
+    # The runs log counts each stored trial once, in the run that stored it, even across kill -9.
+    runs = read_runs(out)
+    assert [r["trials_run"] for r in runs] == [after_ctrl_c, after_kill - after_ctrl_c, n - after_kill]
+    assert all(r["backend"] == "2 local worker processes" and r["wall_s"] > 0 for r in runs)
 
 
 # ---------------------------------------------------------------- terminal output
@@ -324,6 +328,21 @@ def test_sweep_prints_progress_and_summary(quick, tmp_path):
     summary = json.loads((out / SUMMARY_FILE).read_text(encoding="utf-8"))
     assert (summary["finished"], summary["engaged"], summary["statuses"]) == (3, 0, {"timeout": 3})
     assert summary["tolerance_mm"]["normal"]["mean"] is None  # no engaged trial
+
+
+def test_runs_log_times_each_invocation_and_the_report_shows_it(quick, tmp_path):
+    out = tmp_path / "s"
+    t0 = time.monotonic()
+    assert _sweep(quick, "--trials", 4, "--out", out) == 0
+    elapsed = time.monotonic() - t0
+    assert _sweep(quick, "--trials", 4, "--out", out) == 0  # nothing left to run: no row
+    (run,) = read_runs(out)
+    assert run["trials_run"] == 4 and run["backend"] == "1 process (this one)"
+    assert 0 < run["wall_s"] <= elapsed
+    assert main(["report", str(out)]) == 0
+    text = (out / "report.md").read_text(encoding="utf-8")
+    per_min = f"{60.0 * 4 / run['wall_s']:.1f}"
+    assert f"| {run['started_utc']} | 1 process (this one) | 4 | {format_duration(run['wall_s'])} | {per_min} |" in text
 
 
 def test_docs_describe_every_column():

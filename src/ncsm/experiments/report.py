@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from ncsm.experiments import figures
+from ncsm.experiments.progress import format_duration
 from ncsm.experiments.stats import (
     PAPER_TOLERANCE_MM,
     Tolerance,
@@ -16,7 +18,7 @@ from ncsm.experiments.stats import (
     wilson_interval,
     within_paper_tolerance,
 )
-from ncsm.experiments.store import SweepData, read_sweep
+from ncsm.experiments.store import SweepData, read_runs, read_sweep
 
 REPORT_FILE = "report.md"
 ERRORS_PNG, TIME_PNG, MAP_PNG = "errors.png", "time_to_engage.png", "convergence_map.png"
@@ -35,7 +37,7 @@ def write_report(directory: str | Path) -> tuple[Path, ...]:
             draw(data.table, d / name)
             paths.append(d / name)
     report = d / REPORT_FILE
-    report.write_text(report_markdown(data, str(d)), encoding="utf-8")
+    report.write_text(report_markdown(data, str(d), read_runs(d)), encoding="utf-8")
     return (report, *paths)
 
 
@@ -47,8 +49,8 @@ def _mm(x: float) -> str:
     return "–" if math.isnan(x) else f"{x:.3f}"
 
 
-def report_markdown(data: SweepData, where: str) -> str:
-    """The report text (Markdown) for a sweep's manifest and table."""
+def report_markdown(data: SweepData, where: str, runs: Sequence[dict] = ()) -> str:
+    """The report text (Markdown) for a sweep's manifest and table, and its runs log (``read_runs``)."""
     identity = data.manifest["identity"]
     table = data.table
     n_total, n = identity["trials"], int(table["trial"].size)
@@ -76,7 +78,7 @@ def report_markdown(data: SweepData, where: str) -> str:
     lines += ["", "Each trial's seed also draws the nominal model's errors and the image noise.", ""]
     if n == 0:
         return "\n".join([*lines, "No trial has finished yet.", ""])
-    return "\n".join(lines + _outcome(table) + _tolerance(table) + _figures(table)) + "\n"
+    return "\n".join(lines + _outcome(table) + _tolerance(table) + _figures(table) + _runs(runs)) + "\n"
 
 
 def _outcome(table: dict[str, np.ndarray]) -> list[str]:
@@ -145,3 +147,23 @@ def _figures(table: dict[str, np.ndarray]) -> list[str]:
         "",
         f"![Convergence map]({MAP_PNG})",
     ]
+
+
+def _runs(runs: Sequence[dict]) -> list[str]:
+    """Wall time and throughput of each invocation that stored trials (a resumed sweep has several)."""
+    if not runs:
+        return []
+    lines = [
+        "## Wall time",
+        "",
+        "Each invocation of `ncsm sweep` that stored trials, timed from its start (workers included) to its "
+        "last stored trial.",
+        "",
+        "| started (UTC) | backend | trials run | wall time | trials/min |",
+        "|---|---|---|---|---|",
+    ]
+    for r in runs:
+        per_min = 60.0 * r["trials_run"] / r["wall_s"] if r["wall_s"] > 0 else math.nan
+        lines.append(f"| {r['started_utc']} | {r['backend']} | {r['trials_run']} | {format_duration(r['wall_s'])} | "
+                     f"{per_min:.1f} |")
+    return [*lines, ""]

@@ -34,6 +34,7 @@ def run_sweep(
     finished = store.finished()
     pending = [k for k in range(spec.trials) if k not in finished]
     start = time.monotonic()
+    store.begin_run(backend.description)
     p = Progress(total=spec.trials, done=len(finished), engaged=sum(finished.values()), ran_now=0, elapsed_s=0.0)
     on_progress(p)
     for k, record in backend.map_unordered(run_trial, trial_scenarios(spec, pending)):

@@ -3,7 +3,9 @@
 Tables:
   ``meta``    key ``manifest``: the sweep's inputs (JSON; ``SweepSpec.manifest``);
   ``trials``  the analysis table, one row per finished trial (``ncsm.experiments.table.COLUMNS``);
-  ``records`` trial → its full result record (JSON text, DESIGN.md §3).
+  ``records`` trial → its full result record (JSON text, DESIGN.md §3);
+  ``runs``    one row per invocation that stored trials: start (UTC), backend, trials it stored and
+              the wall time from its start to its last stored trial (throughput; not part of any result).
 Beside it, ``summary.json`` (``stats.sweep_summary``) is rewritten at the end of every completed run.
 
 Each trial's row and record go in one transaction, so after any interruption (Ctrl-C, ``kill -9``,
@@ -18,9 +20,11 @@ from __future__ import annotations
 import fcntl
 import json
 import sqlite3
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -33,6 +37,10 @@ from ncsm.record import write_record
 STORE_FILE = "sweep.sqlite"
 LOCK_FILE = "sweep.lock"
 SUMMARY_FILE = "summary.json"
+_RUNS_TABLE = (
+    "CREATE TABLE IF NOT EXISTS runs (run INTEGER PRIMARY KEY, started_utc TEXT NOT NULL, backend TEXT NOT NULL, "
+    "trials_run INTEGER NOT NULL, wall_s REAL NOT NULL)"
+)
 _NUMPY_TYPES = {"INTEGER": np.int64, "REAL": np.float64, "TEXT": np.str_}
 _IDENTITY_NAMES = {
     "template": "a different scenario (file content or --set options)",
@@ -63,6 +71,7 @@ class SweepStore:
         self.directory = directory
         self.path = directory / STORE_FILE
         self._con: sqlite3.Connection | None = None
+        self._run: tuple[int, float] | None = None  # this invocation's runs row and its monotonic start
         try:
             directory.mkdir(parents=True, exist_ok=True)
             self._lock = _acquire_lock(directory / LOCK_FILE)
@@ -73,6 +82,7 @@ class SweepStore:
             self._con.execute("PRAGMA journal_mode=WAL")
             self._con.execute("PRAGMA synchronous=FULL")
             self._adopt(_json_plain(manifest))
+            self._con.execute(_RUNS_TABLE)  # also adds it to stores written before the runs log existed
         except BaseException:
             self.close()
             raise
@@ -100,13 +110,25 @@ class SweepStore:
         """Trials already stored: index → engaged."""
         return {k: bool(e) for k, e in self._con.execute("SELECT trial, engaged FROM trials")}
 
+    def begin_run(self, backend: str) -> None:
+        """Start this invocation's row of the runs log; later ``add`` calls update its count and wall time."""
+        started = datetime.now(UTC).isoformat(timespec="seconds")
+        with _transaction(self._con):
+            cur = self._con.execute("INSERT INTO runs (started_utc, backend, trials_run, wall_s) VALUES (?, ?, 0, 0.0)",
+                                    (started, backend))
+        self._run = (int(cur.lastrowid), time.monotonic())
+
     def add(self, trial: int, record: dict[str, Any]) -> None:
-        """Store one finished trial (its analysis row and its full record) atomically."""
+        """Store one finished trial (its analysis row and its full record) atomically, with the run's tally."""
         row = table_row(trial, record)
         marks = ", ".join("?" for _ in COLUMN_NAMES)
         with _transaction(self._con):
             self._con.execute(f"INSERT INTO trials ({', '.join(COLUMN_NAMES)}) VALUES ({marks})", tuple(row.values()))
             self._con.execute("INSERT INTO records VALUES (?, ?)", (trial, json.dumps(record)))
+            if self._run is not None:
+                run, start = self._run
+                self._con.execute("UPDATE runs SET trials_run = trials_run + 1, wall_s = ? WHERE run = ?",
+                                  (time.monotonic() - start, run))
 
     def write_summary(self, summary: dict[str, Any]) -> None:
         """Write ``DIR/summary.json`` (atomically; replaced at the end of every completed run)."""
@@ -149,6 +171,19 @@ def read_records(directory: str | Path) -> dict[int, dict[str, Any]]:
     con = _connect(path, create=False)
     try:
         return {k: json.loads(text) for k, text in con.execute("SELECT trial, record FROM records ORDER BY trial")}
+    finally:
+        con.close()
+
+
+def read_runs(directory: str | Path) -> list[dict[str, Any]]:
+    """The runs log (oldest first) of the invocations that stored at least one trial; [] for older stores."""
+    path = Path(directory) / STORE_FILE
+    con = _connect(path, create=False)
+    try:
+        if con.execute("SELECT name FROM sqlite_master WHERE name = 'runs'").fetchone() is None:
+            return []
+        rows = con.execute("SELECT started_utc, backend, trials_run, wall_s FROM runs WHERE trials_run > 0 ORDER BY run")
+        return [{"started_utc": t, "backend": b, "trials_run": n, "wall_s": w} for t, b, n, w in rows]
     finally:
         con.close()
 
