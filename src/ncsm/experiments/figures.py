@@ -116,7 +116,9 @@ def convergence_map(table: dict[str, np.ndarray], path: Path) -> None:
         colour = STATUS_COLOURS.get(s, OTHER_COLOUR)
         ax1.quiver(n_m[m], t1_m[m], dn[m] * arrow, dt1[m] * arrow, color=colour, angles="xy", scale_units="xy",
                    scale=1, width=0.0025, alpha=0.6)
-        ax1.scatter(n_m[m], t1_m[m], s=14, color=colour, label=f"{s}: {int(m.sum())}", zorder=3)
+        # Failures are rare in a good sweep: draw them larger, outlined, on top of the engaged cloud.
+        size, edge, z = (14, "none", 3) if s == "engaged" else (46, "black", 4)
+        ax1.scatter(n_m[m], t1_m[m], s=size, color=colour, edgecolors=edge, label=f"{s}: {int(m.sum())}", zorder=z)
     ax1.set_title(f"Outcome by start pose ({status.size} trials; arrows: initial heading)")
     ax1.legend(fontsize=8, loc="lower left", bbox_to_anchor=(0.07, 0.0))
     if engaged.any():
@@ -125,7 +127,7 @@ def convergence_map(table: dict[str, np.ndarray], path: Path) -> None:
     else:
         _no_data(ax2, "no engaged trial")
     if not engaged.all():
-        ax2.scatter(n_m[~engaged], t1_m[~engaged], s=18, marker="x", color="0.6", label="not engaged", zorder=2)
+        ax2.scatter(n_m[~engaged], t1_m[~engaged], s=60, marker="x", color="red", label="not engaged", zorder=4)
     ax2.legend(fontsize=8, loc="lower left", bbox_to_anchor=(0.07, 0.0))
     ax2.set_title("Final error of the engaged trials by start pose")
     for ax in (ax1, ax2):
