@@ -121,6 +121,12 @@ def test_report_states_the_numbers_and_embeds_readable_figures(sweep_dir, capsys
     timeouts = sum(1 for i in range(N) if not engaged[i] and i % 2)
     assert _row(text, "timeout") == ["timeout", str(timeouts), f"{100 * timeouts / N:.1f} %"]
     assert "| `start.distance` | 2 | 5 |" in text
+    table = read_sweep(out).table
+    failed = np.flatnonzero(~engaged)
+    assert text.count(" | timeout | ") + text.count(" | lost-target | ") == min(len(failed), 25)
+    i = failed[0]
+    assert (f"| {i} | {table['status'][i]} | {table['start_distance_m'][i]:.3f} | {table['start_bearing_deg'][i]:.2f} | "
+            f"{table['start_heading_deg'][i]:.2f} | {table['target_height_m'][i]:.3f} | {table['time_s'][i]:.1f} |") in text
     for png in re.findall(r"!\[[^]]*\]\(([^)]+)\)", text):
         data = (out / png).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000, png

@@ -78,7 +78,7 @@ def report_markdown(data: SweepData, where: str, runs: Sequence[dict] = ()) -> s
     lines += ["", "Each trial's seed also draws the nominal model's errors and the image noise.", ""]
     if n == 0:
         return "\n".join([*lines, "No trial has finished yet.", ""])
-    return "\n".join(lines + _outcome(table) + _tolerance(table) + _figures(table) + _runs(runs)) + "\n"
+    return "\n".join(lines + _outcome(table) + _failures(table) + _tolerance(table) + _figures(table) + _runs(runs)) + "\n"
 
 
 def _outcome(table: dict[str, np.ndarray]) -> list[str]:
@@ -93,6 +93,30 @@ def _outcome(table: dict[str, np.ndarray]) -> list[str]:
         "",
     ]
     return lines
+
+
+def _failures(table: dict[str, np.ndarray], most: int = 25) -> list[str]:
+    """The trials that did not engage (the first ``most``), with their draws, to look at one by one."""
+    failed = np.flatnonzero(~table["engaged"].astype(bool))
+    if not failed.size:
+        return []
+    lines = [
+        "## Trials not engaged",
+        "",
+        "Each re-runs alone from its stored record (`docs/sweep.md` §2).",
+        "",
+        "| trial | status | distance (m) | bearing (deg) | heading (deg) | height (m) | simulated time (s) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for i in failed[:most]:
+        lines.append(
+            f"| {table['trial'][i]} | {table['status'][i]} | {table['start_distance_m'][i]:.3f} | "
+            f"{table['start_bearing_deg'][i]:.2f} | {table['start_heading_deg'][i]:.2f} | "
+            f"{table['target_height_m'][i]:.3f} | {table['time_s'][i]:.1f} |"
+        )
+    if failed.size > most:
+        lines.append(f"| … | {failed.size - most} more | | | | | |")
+    return [*lines, ""]
 
 
 def _tolerance(table: dict[str, np.ndarray]) -> list[str]:
@@ -154,6 +178,7 @@ def _runs(runs: Sequence[dict]) -> list[str]:
     if not runs:
         return []
     lines = [
+        "",
         "## Wall time",
         "",
         "Each invocation of `ncsm sweep` that stored trials, timed from its start (workers included) to its "
