@@ -4,8 +4,9 @@ Tables:
   ``meta``    key ``manifest``: the sweep's inputs (JSON; ``SweepSpec.manifest``);
   ``trials``  the analysis table, one row per finished trial (``ncsm.experiments.table.COLUMNS``);
   ``records`` trial → its full result record (JSON text, DESIGN.md §3);
-  ``runs``    one row per invocation that stored trials: start (UTC), backend, trials it stored and
-              the wall time from its start to its last stored trial (throughput; not part of any result).
+  ``runs``    one row per invocation: start (UTC), backend, trials it stored and the wall time from
+              its start to its last stored trial (throughput; not part of any result; ``read_runs``
+              skips invocations that stored nothing).
 Beside it, ``summary.json`` (``stats.sweep_summary``) is rewritten at the end of every completed run.
 
 Each trial's row and record go in one transaction, so after any interruption (Ctrl-C, ``kill -9``,
