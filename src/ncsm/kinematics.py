@@ -9,8 +9,12 @@ z perpendicular in the mid-plane (up at θ3 = 0).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from ncsm.jit import kernel
 
 Array = NDArray[np.float64]
 
@@ -34,20 +38,37 @@ def pose_derivative(pose: ArrayLike, theta_dot: ArrayLike, r: float, b: float) -
     return np.stack([v * np.cos(pose[..., 2]), v * np.sin(pose[..., 2]), omega], axis=-1)
 
 
-def advance_pose(pose: ArrayLike, d_theta: ArrayLike, r: float, b: float) -> Array:
-    """Pose after the wheels turn by d_theta (..., 2) rad at a constant ratio.
+@kernel
+def arc_step(x: float, y: float, phi: float, d1: float, d2: float, r: float, b: float) -> tuple[float, float, float]:
+    """Pose (x, y, φ) after the wheels turn by (d1, d2) rad at a constant ratio: the exact circular arc.
 
-    Exact for a constant wheel-rate ratio: the cart moves along a circular arc
-    of length s = r(Δθ1 + Δθ2)/2 while turning by Δφ = −(r/b)(Δθ1 − Δθ2).
+    The cart moves along an arc of length s = r(Δθ1 + Δθ2)/2 while turning by Δφ = −(r/b)(Δθ1 − Δθ2)
+    (the paper's constraints integrated at a constant wheel-rate ratio); the chord is s·sin(Δφ/2)/(Δφ/2)
+    along the mean heading, which keeps the straight-line limit exact.
     """
-    pose = np.asarray(pose, dtype=float)
-    ds, dphi = body_rates(d_theta, r, b)
-    phi = pose[..., 2]
-    # sin(x)/x form of the chord keeps the straight-line limit exact and smooth.
+    ds = 0.5 * r * (d1 + d2)
+    dphi = -(r / b) * (d1 - d2)
     half = 0.5 * dphi
-    chord = ds * np.sinc(half / np.pi)
+    chord = ds if half == 0.0 else ds * (math.sin(half) / half)
     mid = phi + half
-    return np.stack([pose[..., 0] + chord * np.cos(mid), pose[..., 1] + chord * np.sin(mid), phi + dphi], axis=-1)
+    return x + chord * math.cos(mid), y + chord * math.sin(mid), phi + dphi
+
+
+@kernel
+def _advance_poses(poses: Array, d_theta: Array, r: float, b: float) -> Array:
+    out = np.empty_like(poses)
+    for i in range(poses.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = arc_step(poses[i, 0], poses[i, 1], poses[i, 2], d_theta[i, 0], d_theta[i, 1], r, b)
+    return out
+
+
+def advance_pose(pose: ArrayLike, d_theta: ArrayLike, r: float, b: float) -> Array:
+    """Pose(s) (..., 3) after the wheels turn by d_theta (..., 2) rad at a constant ratio (``arc_step``)."""
+    pose, d_theta = np.asarray(pose, dtype=float), np.asarray(d_theta, dtype=float)
+    batch = np.broadcast_shapes(pose.shape[:-1], d_theta.shape[:-1])
+    flat = _advance_poses(np.broadcast_to(pose, (*batch, 3)).reshape(-1, 3).copy(),
+                          np.broadcast_to(d_theta, (*batch, 2)).reshape(-1, 2).copy(), float(r), float(b))
+    return flat.reshape(*batch, 3)
 
 
 def turning_radius(theta_dot: ArrayLike, r: float, b: float) -> Array:

@@ -1,15 +1,20 @@
-"""The time loop: plant → sensors → controller → plant, with fixed steps and vision events.
+"""The time loop: plant → sensors → controller → plant, on the physics grid, jumping between events.
 
-``simulate`` is the only place where truth (plant, true cameras, target) and
-belief (the controller and its nominal model) meet. Each physics step of
-``run.dt``:
-  1. if a frame is due, the vision sensor images the true state (samples are
-     queued for ``latency_s``);
-  2. at each control tick (every 1/control.rate_hz) and whenever a sample
-     finishes processing, the controller is called with the encoders and the
-     newly delivered samples, and returns a Command;
-  3. the drives track the command (θ3_r extrapolated along its rate) for one dt.
-The recorder keeps the state at every control tick in preallocated arrays.
+``Simulation`` is the truth side of a run (the plant, the true cameras, the
+target and the clock) with a step API; ``simulate`` drives it with a
+controller built from the belief. They are the only place where truth and
+belief meet, and only measurements cross: ``Encoders`` and ``VisualSample``s go
+to the controller, a ``Command`` comes back.
+
+Time runs in physics steps of ``run.dt``. Events, in this order at a step:
+  1. a frame is taken when due (the first step at or after k/rate_hz); its sample
+     is queued for ``latency_s``;
+  2. samples whose processing has finished are delivered;
+  3. at each control tick (every 1/control.rate_hz) and whenever samples were
+     delivered, the controller is called with the encoders and those samples,
+     and its Command holds until its next call (θ3_r extrapolated along its rate).
+Between events the plant advances in one call (one compiled kernel for the
+built-in plant). The state at every control tick is recorded.
 """
 
 from __future__ import annotations
@@ -23,10 +28,16 @@ import numpy as np
 from ncsm.belief import Belief, make_belief
 from ncsm.control import make_controller
 from ncsm.control.interface import Command, Controller
-from ncsm.errors import EstimationError
+from ncsm.errors import EstimationError, NcsmError
 from ncsm.plant import Plant, make_plant
 from ncsm.scenario import Scenario
 from ncsm.sensors.vision import Encoders, IdealImager, Imager, VisionSensor, VisualSample
+
+DIVERGED_M = 1e6  # m: a pose this far out (or non-finite) means the plant's integration has blown up
+
+
+class PlantDivergedError(NcsmError, ArithmeticError):
+    """The plant's state became non-finite or absurdly large: the physics (or its parameters) broke."""
 
 
 @dataclass(frozen=True)
@@ -88,6 +99,123 @@ def seed_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
     return np.random.default_rng(model_ss), np.random.default_rng(vision_ss)
 
 
+class _TickRecorder:
+    """The state at every control tick, in arrays that grow by doubling (no preallocation by duration)."""
+
+    def __init__(self) -> None:
+        # Columns: t, pose (3), wheel rates (2), wheel-rate command (2), θ3, θ3_r, voltages (3).
+        self._rows = np.empty((1024, 13))
+        self.n = 0
+
+    def add(self, t: float, plant: Plant, cmd: Command) -> None:
+        if self.n == len(self._rows):
+            self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
+        row = self._rows[self.n]
+        row[0] = t
+        row[1:4] = plant.pose
+        row[4:6] = plant.wheel_rates
+        row[6:8] = cmd.wheel_rates
+        row[8] = plant.theta3
+        row[9] = cmd.theta3_ref + cmd.theta3_rate_ref * (t - cmd.t)
+        row[10:13] = plant.voltages
+        self.n += 1
+
+    def columns(self) -> dict[str, np.ndarray]:
+        r = self._rows[: self.n]
+        return {"t": r[:, 0], "pose": r[:, 1:4], "wheel_rates": r[:, 4:6], "wheel_rate_cmd": r[:, 6:8],
+                "theta3": r[:, 8], "theta3_ref": r[:, 9], "voltages": r[:, 10:13]}
+
+
+ControllerInput = tuple[float, Encoders, list[VisualSample]]
+
+
+class Simulation:
+    """The truth side of one run with a step API: ``next_call`` advances to the next instant the controller
+    runs and returns what it may see there; ``apply`` hands its Command back to the plant.
+
+    ``on_frame(t, imager)`` is called after each frame is taken (to save rendered pictures, say; it must
+    not alter the imager).
+    """
+
+    def __init__(self, scenario: Scenario, rng_vision: np.random.Generator,
+                 on_frame: Callable[[float, Imager], None] | None = None) -> None:
+        self.scenario = scenario
+        self.dt = dt = scenario.run.dt
+        theta3_0 = math.radians(scenario.arm.limits_deg[1])  # start with the arm raised, out of the way
+        self.plant = make_plant(scenario, dt, scenario.start_pose, theta3_0)
+        self.imager = make_imager(scenario, self.plant, rng_vision)
+        self.vision = VisionSensor(self.imager, scenario.arm, scenario.vision, scenario.target, dt)
+        self._on_frame = on_frame
+        self.n_steps = round(scenario.run.duration_s / dt)
+        self._control_every = round(1.0 / (scenario.control.rate_hz * dt))
+        self.step = 0
+        self._processed = False  # whether the events of ``step`` have been handled
+        self._tick = False
+        self.cmd: Command | None = None
+        self.samples: list[VisualSample] = []
+        self.phases: list[tuple[float, str]] = []
+        self._recorder = _TickRecorder()
+
+    @property
+    def t(self) -> float:
+        """Simulated time (s)."""
+        return self.step * self.dt
+
+    @property
+    def ticks(self) -> int:
+        """Control ticks recorded so far."""
+        return self._recorder.n
+
+    def next_call(self) -> ControllerInput | None:
+        """Advance the plant to the next controller call and return (t, encoders, newly delivered samples);
+        None once the time limit has been handled. Raises PlantDivergedError if the physics blew up."""
+        while True:
+            if self._processed:
+                if self.step >= self.n_steps:
+                    return None
+                ce = self._control_every
+                target = min((self.step // ce + 1) * ce, self.vision.next_event_step(), self.n_steps)
+                cmd = self.cmd
+                assert cmd is not None
+                self.plant.advance(target - self.step, cmd.wheel_rates, cmd.theta3_ref, cmd.theta3_rate_ref, cmd.t)
+                self.step = target
+                self._check_finite()
+            self._processed = True
+            t = self.t
+            if self.vision.capture_due(self.step):
+                self.vision.capture(self.step, self.plant.pose, self.plant.wheel_angles, self.plant.theta3)
+                if self._on_frame is not None:
+                    self._on_frame(t, self.imager)
+            delivered = self.vision.deliver(self.step)
+            self._tick = self.step % self._control_every == 0
+            if self._tick or delivered or self.cmd is None:
+                self.samples.extend(delivered)
+                return t, Encoders(t=t, wheel_angles=self.plant.wheel_angles, theta3=self.plant.theta3), delivered
+
+    def apply(self, cmd: Command) -> None:
+        """The controller's answer to the last ``next_call``: held until the next call."""
+        self.cmd = cmd
+        if not self.phases or self.phases[-1][1] != cmd.phase:
+            self.phases.append((self.t, cmd.phase))
+        if self._tick:
+            self._recorder.add(self.t, self.plant, cmd)
+
+    def _check_finite(self) -> None:
+        pose = self.plant.pose
+        if not (np.all(np.isfinite(pose)) and math.isfinite(self.plant.theta3) and np.all(np.abs(pose) < DIVERGED_M)):
+            raise PlantDivergedError(f"plant diverged at t = {self.t:.3f} s: its state is non-finite or beyond {DIVERGED_M:g} m")
+
+    def result(self, belief: Belief, status: str, message: str, diagnostics: dict) -> SimResult:
+        """The immutable result of the run so far."""
+        plant = self.plant
+        cols = {k: _frozen(v) for k, v in self._recorder.columns().items()}
+        final = FinalState(pose=_frozen(plant.pose), wheel_angles=_frozen(plant.wheel_angles),
+                           theta3=float(plant.theta3), tip=_frozen(plant.tip))
+        return SimResult(scenario=self.scenario, belief=belief, status=status, message=message, time_s=self.t,
+                         phases=tuple(self.phases), samples=tuple(self.samples), final=final,
+                         diagnostics=diagnostics, **cols)
+
+
 ControllerFactory = Callable[[Belief], Controller]
 
 
@@ -99,95 +227,30 @@ def simulate(
 ) -> SimResult:
     """Run one maneuver of ``scenario`` and return its immutable result.
 
-    ``progress(t)`` is called every 100 control ticks; ``on_frame(t, imager)`` after each frame is taken
-    (to save rendered pictures, say; it must not alter the imager).
+    ``progress(t)`` is called every 100 control ticks; ``on_frame(t, imager)`` after each frame is taken.
     """
     rng_model, rng_vision = seed_streams(scenario.run.seed)
     belief = make_belief(scenario, rng_model)
     controller = controller_factory(belief)
-
-    dt = scenario.run.dt
-    theta3_0 = math.radians(scenario.arm.limits_deg[1])  # start with the arm raised, out of the way
-    plant = make_plant(scenario, dt, scenario.start_pose, theta3_0)
-    imager = make_imager(scenario, plant, rng_vision)
-    vision = VisionSensor(imager, scenario.arm, scenario.vision, scenario.target, dt)
-
-    n_steps = round(scenario.run.duration_s / dt)
-    control_every = round(1.0 / (scenario.control.rate_hz * dt))
-    n_rec = n_steps // control_every + 2
-    rec_t = np.empty(n_rec)
-    rec_pose = np.empty((n_rec, 3))
-    rec_w = np.empty((n_rec, 2))
-    rec_wcmd = np.empty((n_rec, 2))
-    rec_th = np.empty(n_rec)
-    rec_thr = np.empty(n_rec)
-    rec_v = np.empty((n_rec, 3))
-    k = 0
-    phases: list[tuple[float, str]] = []
-    samples: list[VisualSample] = []
-    cmd: Command | None = None
+    sim = Simulation(scenario, rng_vision, on_frame)
     status, message = "timeout", ""
-    step = 0
-    while step <= n_steps:
-        t = step * dt
-        if vision.capture_due(step):
-            vision.capture(step, plant.pose, plant.wheel_angles, plant.theta3)
-            if on_frame is not None:
-                on_frame(t, imager)
-        delivered = vision.deliver(step)
-        tick = step % control_every == 0
-        if tick or delivered or cmd is None:
-            samples.extend(delivered)
-            enc = Encoders(t=t, wheel_angles=plant.wheel_angles.copy(), theta3=plant.theta3)
+    next_progress = 100
+    try:
+        while (call := sim.next_call()) is not None:
+            t = call[0]
             try:
-                cmd = controller.update(t, enc, delivered)
+                cmd = controller.update(*call)
             except EstimationError as e:  # the controller cannot go on: end the run, keep the record
                 status, message = "aborted", f"estimation failed at t = {t:.3f} s: {e}"
                 break
-            if not phases or phases[-1][1] != cmd.phase:
-                phases.append((t, cmd.phase))
-        ref = cmd.theta3_ref + cmd.theta3_rate_ref * (t - cmd.t)
-        if tick:
-            rec_t[k] = t
-            rec_pose[k] = plant.pose
-            rec_w[k] = plant.wheel_rates
-            rec_wcmd[k] = cmd.wheel_rates
-            rec_th[k] = plant.theta3
-            rec_thr[k] = ref
-            rec_v[k] = plant.voltages
-            k += 1
-            if progress is not None and k % 100 == 0:
+            sim.apply(cmd)
+            if progress is not None and sim.ticks >= next_progress:
                 progress(t)
-        if cmd.status is not None:
-            status = cmd.status
-            break
-        if step == n_steps:
-            break
-        plant.step(np.asarray(cmd.wheel_rates, dtype=float), ref, cmd.theta3_rate_ref)
-        step += 1
-
-    final = FinalState(
-        pose=_frozen(plant.pose),
-        wheel_angles=_frozen(plant.wheel_angles),
-        theta3=float(plant.theta3),
-        tip=_frozen(plant.tip),
-    )
+                next_progress += 100
+            if cmd.status is not None:
+                status = cmd.status
+                break
+    except PlantDivergedError as e:
+        status, message = "aborted", str(e)
     diagnostics = controller.diagnostics() if hasattr(controller, "diagnostics") else {}
-    return SimResult(
-        scenario=scenario,
-        belief=belief,
-        status=status,
-        message=message,
-        time_s=step * dt,
-        t=_frozen(rec_t[:k]),
-        pose=_frozen(rec_pose[:k]),
-        wheel_rates=_frozen(rec_w[:k]),
-        wheel_rate_cmd=_frozen(rec_wcmd[:k]),
-        theta3=_frozen(rec_th[:k]),
-        theta3_ref=_frozen(rec_thr[:k]),
-        voltages=_frozen(rec_v[:k]),
-        phases=tuple(phases),
-        samples=tuple(samples),
-        final=final,
-        diagnostics=diagnostics,
-    )
+    return sim.result(belief, status, message, diagnostics)

@@ -20,6 +20,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from ncsm.jit import kernel
 from ncsm.plant.dynamics import motor_drive_system
 from ncsm.scenario import Arm, Motors
 
@@ -41,24 +42,22 @@ def arm_inertia(arm: Arm, motors: Motors) -> float:
     return arm.mass * arm.length**2 / 3.0 + arm.gear_ratio**2 * motors.rotor_inertia
 
 
-def gravity_torque(theta3: float, arm: Arm) -> float:
-    """Gravity torque τ_g (N·m) on the joint at θ3 (rad); negative lowers the tip."""
-    return -arm.mass * STANDARD_GRAVITY * 0.5 * arm.length * math.cos(theta3)
+@kernel
+def gravity_torque(theta3: float, mass: float, length: float) -> float:
+    """Gravity torque τ_g (N·m) on the joint of a uniform rod (kg, m) at θ3 (rad); negative lowers the tip."""
+    return -mass * STANDARD_GRAVITY * 0.5 * length * math.cos(theta3)
 
 
-def gravity_torque_rate(theta3: float, theta3_rate: float, arm: Arm) -> float:
+@kernel
+def gravity_torque_rate(theta3: float, theta3_rate: float, mass: float, length: float) -> float:
     """dτ_g/dt (N·m/s) at θ3 (rad) moving at θ̇3 (rad/s)."""
-    return arm.mass * STANDARD_GRAVITY * 0.5 * arm.length * math.sin(theta3) * theta3_rate
+    return mass * STANDARD_GRAVITY * 0.5 * length * math.sin(theta3) * theta3_rate
 
 
-def arm_potential_energy(theta3: float, arm: Arm) -> float:
-    """Gravitational energy (J) of the link relative to the horizontal, m_a g (L_a/2) sin θ3."""
-    return arm.mass * STANDARD_GRAVITY * 0.5 * arm.length * math.sin(theta3)
-
-
-def arm_kinetic_energy(theta3_rate: float, arm: Arm, motors: Motors) -> float:
-    """Kinetic energy (J) of link and rotor, ½ J_a θ̇3²."""
-    return 0.5 * arm_inertia(arm, motors) * theta3_rate**2
+@kernel
+def arm_potential_energy(theta3: float, mass: float, length: float) -> float:
+    """Gravitational energy (J) of the rod relative to the horizontal, m_a g (L_a/2) sin θ3."""
+    return mass * STANDARD_GRAVITY * 0.5 * length * math.sin(theta3)
 
 
 def arm_system(arm: Arm, motors: Motors) -> Array:

@@ -12,6 +12,14 @@ step of length dt from ξ0 everything then follows from matrix exponentials:
 so wheel-angle increments (∫ rates), charge (∫ currents) and dissipated energy
 (∫ R i², ∫ c θ̇²) are exact to rounding under zero-order-hold voltage, however
 stiff the electrical dynamics (L/R = 0.5 ms against dt = 1 ms).
+
+Rows of the exponential that the structure of Ã fixes are written exactly rather
+than taken from ``expm`` (which leaves rounding of ~1e-17 in them): a state
+whose row of Ã is zero (a held input, the rate of a locked joint) keeps its
+value, so its rows are e_iᵀ and dt·e_iᵀ; a state driven only by such states
+(a ramp, the angle of a locked joint) moves linearly, with rows e_iᵀ + dt·Ã_i and
+dt·e_iᵀ + ½dt²·Ã_i. So a held voltage stays bit-for-bit held and a locked joint
+does not creep.
 """
 
 from __future__ import annotations
@@ -51,7 +59,16 @@ def exact_step(A: ArrayLike, dt: float, weights: Sequence[ArrayLike] = ()) -> Ex
     aug[:n, :n] = A
     aug[:n, n:] = np.eye(n)
     E = expm(aug * dt)
-    transition, integral = E[:n, :n], E[:n, n:]
+    transition, integral = E[:n, :n].copy(), E[:n, n:].copy()
+    constant = ~A.any(axis=1)
+    for i in range(n):
+        if constant[i]:
+            transition[i], integral[i] = 0.0, 0.0
+            transition[i, i], integral[i, i] = 1.0, dt
+        elif not A[i, ~constant].any():  # driven by constant states only: exactly linear in time
+            transition[i], integral[i] = dt * A[i], 0.5 * dt * dt * A[i]
+            transition[i, i] += 1.0
+            integral[i, i] += dt
     quads = []
     for Q in weights:
         vl = np.zeros((2 * n, 2 * n))

@@ -3,12 +3,17 @@
 Both run at ``Motors.servo_rate_hz``; the voltage they return is held until the
 next update (zero-order hold). Saturation at ±``Motors.voltage_limit`` with
 conditional-integration anti-windup: the integral is frozen while the output is
-saturated and the error would drive it further into saturation.
+saturated and the error would drive it further into saturation. Compiled kernels
+(``ncsm.jit``): the built-in plant calls them inside its step kernel, the MuJoCo
+plant from Python.
 """
 
 from __future__ import annotations
 
+from ncsm.jit import kernel
 
+
+@kernel
 def saturated_pid(
     error: float, rate_error: float, integral: float, kp: float, ki: float, kd: float, period: float, limit: float
 ) -> tuple[float, float]:
@@ -25,12 +30,14 @@ def saturated_pid(
     return u, integral
 
 
+@kernel
 def wheel_rate_voltage(rate_cmd: float, rate: float, integral: float, kp: float, ki: float, period: float,
                        limit: float) -> tuple[float, float]:
     """Wheel-rate PI: voltage (V) for commanded and measured wheel rates (rad/s), and the new ∫e (rad)."""
     return saturated_pid(rate_cmd - rate, 0.0, integral, kp, ki, 0.0, period, limit)
 
 
+@kernel
 def joint_voltage(theta_ref: float, rate_ref: float, theta: float, rate: float, integral: float, kp: float,
                   ki: float, kd: float, period: float, limit: float) -> tuple[float, float]:
     """Arm PID with reference-rate feedforward: kp(θr − θ) + ki∫(θr − θ) + kd(θ̇r − θ̇), saturated.

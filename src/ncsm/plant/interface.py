@@ -55,6 +55,9 @@ class EnergyLedger:
 class Plant(Protocol):
     """A plant advanced in fixed steps of ``dt``; state accessors return copies.
 
+    ``advance`` runs many steps in one call between the simulation's events (the
+    built-in plant in one compiled kernel); ``step`` is one of them.
+
     Wheel 1 is the left wheel, wheel 2 the right; the pose (x, y, φ) is the cart
     frame K in the world W (m, m, rad); θ3 the arm angle (rad, 0 horizontal).
     """
@@ -112,6 +115,12 @@ class Plant(Protocol):
     @property
     def tip(self) -> Array:
         """(3,) the arm's true tip A in W (m), by the plant's own kinematics."""
+        ...
+
+    def advance(self, n: int, wheel_rate_cmd: ArrayLike, theta3_ref: float, theta3_rate_ref: float,
+                t_ref: float) -> None:
+        """Advance n steps of dt with held wheel-rate set points (2,) rad/s and the arm reference
+        θ3_r(t) = theta3_ref + theta3_rate_ref·(t − t_ref) (rad, rad/s, s), sampled by the drives at servo instants."""
         ...
 
     def step(self, wheel_rate_cmd: ArrayLike, theta3_ref: float, theta3_rate_ref: float) -> None:

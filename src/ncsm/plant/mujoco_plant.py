@@ -139,6 +139,13 @@ class MujocoPlant:
 
     # ------------------------------------------------------------ stepping
 
+    def advance(self, n: int, wheel_rate_cmd: ArrayLike, theta3_ref: float, theta3_rate_ref: float,
+                t_ref: float) -> None:
+        """Advance n steps of dt under held wheel-rate commands (2,) rad/s and the arm reference
+        θ3_r(t) = theta3_ref + theta3_rate_ref·(t − t_ref) (rad, rad/s, s), as ``BuiltinPlant.advance``."""
+        for _ in range(int(n)):
+            self.step(wheel_rate_cmd, theta3_ref + theta3_rate_ref * (self.t - t_ref), theta3_rate_ref)
+
     def step(self, wheel_rate_cmd: ArrayLike, theta3_ref: float, theta3_rate_ref: float) -> None:
         """Advance one dt. Commands: wheel rates (2,) rad/s; arm θ3_r (rad) and θ̇3_r (rad/s).
 

@@ -103,9 +103,18 @@ class VisionSensor:
         self._frame = 0
         self._queue: deque[tuple[int, VisualSample]] = deque()
 
+    def _next_capture_step(self) -> int:
+        """The physics step of the next frame: the first step at or after k/rate_hz."""
+        return math.ceil(self._frame * self._frame_period / self._dt - 1e-9)
+
     def capture_due(self, step: int) -> bool:
-        """Whether a frame is taken at physics step ``step`` (the first step at or after k/rate_hz)."""
-        return step == math.ceil(self._frame * self._frame_period / self._dt - 1e-9)
+        """Whether a frame is taken at physics step ``step``."""
+        return step == self._next_capture_step()
+
+    def next_event_step(self) -> int:
+        """The next physics step at which a frame is taken or a sample is delivered (the loop may jump there)."""
+        delivery = self._queue[0][0] if self._queue else math.inf
+        return int(min(self._next_capture_step(), delivery))
 
     def capture(self, step: int, pose: np.ndarray, wheel_angles: np.ndarray, theta3: float) -> None:
         """Take the frame of physics step ``step`` from the true state and queue it."""
