@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from ncsm.csm import Flatten, estimate, estimate_focal, initial_from_camera, project
+from ncsm.csm import Flatten, Moments, estimate, estimate_focal, initial_from_camera, project
 from ncsm.errors import EstimationError
 from ncsm.kinematics import arm_points, tip_point
 from ncsm.scenario import Scenario
@@ -35,7 +35,7 @@ def test_ten_percent_f0_error_removed_noise_free(f0_scale):
     P, x = _samples()
     plain = estimate(P, x, initial=INITIAL, flatten=Flatten(CAM.focal_px * f0_scale, REF))
     plain_err = np.linalg.norm(project(plain.C, REF) - TRUE_IMAGE)
-    res = estimate_focal(P, x, INITIAL, REF, CAM.focal_px * f0_scale)
+    res = estimate_focal(Moments.of(P, x), INITIAL, REF, CAM.focal_px * f0_scale)
     err = np.linalg.norm(project(res.fit.C, REF) - TRUE_IMAGE)
     assert res.focal_px == pytest.approx(CAM.focal_px, rel=1e-3)
     assert err < 0.02  # the requirement for a 10 % f0 error
@@ -44,7 +44,7 @@ def test_ten_percent_f0_error_removed_noise_free(f0_scale):
 
 def test_focal_estimate_with_noise_is_within_half_a_percent():
     P, x = _samples(n=120, sigma=0.1, seed=3)
-    res = estimate_focal(P, x, INITIAL, REF, CAM.focal_px * 1.05)
+    res = estimate_focal(Moments.of(P, x), INITIAL, REF, CAM.focal_px * 1.05)
     assert res.focal_px == pytest.approx(CAM.focal_px, rel=5e-3)
 
 
@@ -54,4 +54,4 @@ def test_focal_not_observable_without_depth_spread():
     P = CAM.p_KO + 1.2 * CAM.R_KC[:, 2] + grid @ CAM.R_KC[:, :2].T
     x = pinhole(CAM, P)[0] - CAM.principal_px
     with pytest.raises(EstimationError):
-        estimate_focal(P, x, INITIAL, REF, CAM.focal_px)
+        estimate_focal(Moments.of(P, x), INITIAL, REF, CAM.focal_px)

@@ -48,13 +48,13 @@ def image(cam, P):
 
 
 def test_trace_samples_the_joint_range():
-    theta, xy = trace(C, f_tip, LIMITS, num=50)
+    theta, xy = trace(C, ARM.pivot, ARM.length, LIMITS, num=50)
     assert theta.shape == (50,) and xy.shape == (50, 2)
     assert theta[0] == LIMITS[0] and theta[-1] == LIMITS[1]
     np.testing.assert_allclose(xy, project(C, f_tip(theta)), atol=1e-12)
     assert xy[-1, 1] < xy[0, 1]  # raising the arm moves the tip up the image (v decreases)
     with pytest.raises(ValueError):
-        trace(C, f_tip, LIMITS[::-1])
+        trace(C, ARM.pivot, ARM.length, LIMITS[::-1])
 
 
 @settings(max_examples=30, deadline=None)
@@ -63,18 +63,18 @@ def test_distance_to_a_point_at_a_known_normal_offset(theta0, offset):
     t = tangent(C, theta0)
     normal = np.array([-t[1], t[0]]) / np.linalg.norm(t)  # t × normal = +1: the right-hand side in the image
     x = project(C, f_tip(theta0)) + offset * normal
-    delta, theta = distance_to_trace(C, f_tip, LIMITS, x)
+    delta, theta = distance_to_trace(C, ARM.pivot, ARM.length, LIMITS, x)
     assert delta == pytest.approx(offset, abs=1e-7)
     assert theta == pytest.approx(theta0, abs=1e-9 + 1e-12 * abs(offset))
-    on, theta_on = distance_to_trace(C, f_tip, LIMITS, project(C, f_tip(theta0)))
+    on, theta_on = distance_to_trace(C, ARM.pivot, ARM.length, LIMITS, project(C, f_tip(theta0)))
     assert abs(on) < 1e-9 and theta_on == pytest.approx(theta0, abs=1e-10)
 
 
 def test_sign_convention_right_of_the_upward_trace_is_positive():
     x = project(C, f_tip(THETA_T))
     du = np.array([5.0, 0.0])  # larger u: to the right in the displayed image
-    right, _ = distance_to_trace(C, f_tip, LIMITS, x + du)
-    left, _ = distance_to_trace(C, f_tip, LIMITS, x - du)
+    right, _ = distance_to_trace(C, ARM.pivot, ARM.length, LIMITS, x + du)
+    left, _ = distance_to_trace(C, ARM.pivot, ARM.length, LIMITS, x - du)
     assert right > 0 > left
     assert right == pytest.approx(-left, rel=1e-3)
 
@@ -83,7 +83,7 @@ def test_beyond_the_limits_the_distance_is_to_the_end_point():
     for end, outward in ((LIMITS[1], 1.0), (LIMITS[0], -1.0)):
         t = tangent(C, end)
         x = project(C, f_tip(end)) + outward * 10.0 * t / np.linalg.norm(t) + np.array([0.3, -0.2])
-        delta, theta = distance_to_trace(C, f_tip, LIMITS, x)
+        delta, theta = distance_to_trace(C, ARM.pivot, ARM.length, LIMITS, x)
         assert theta == end
         assert abs(delta) == pytest.approx(np.linalg.norm(x - project(C, f_tip(end))), abs=1e-9)
 
@@ -93,7 +93,7 @@ def test_distance_matches_brute_force_and_broadcasts():
     lo = project(C, f_tip(np.linspace(*LIMITS, 100))).min(axis=0) - 150.0
     hi = project(C, f_tip(np.linspace(*LIMITS, 100))).max(axis=0) + 150.0
     x = rng.uniform(lo, hi, (4, 5, 2))
-    delta, theta = distance_to_trace(C, f_tip, LIMITS, x)
+    delta, theta = distance_to_trace(C, ARM.pivot, ARM.length, LIMITS, x)
     assert delta.shape == theta.shape == (4, 5)
     fine = np.linspace(*LIMITS, 400_001)
     h = project(C, f_tip(fine))
@@ -107,10 +107,10 @@ def test_distance_matches_brute_force_and_broadcasts():
 def test_solve_joint_round_trip_and_least_squares():
     theta0 = 0.31
     targets = project(CS, f_tip(theta0)[None, :])  # (J, 2): the tip's images at θ0 in both cameras
-    assert solve_joint(CS, f_tip, LIMITS, targets) == pytest.approx(theta0, abs=1e-11)
+    assert solve_joint(CS, ARM.pivot, ARM.length, LIMITS, targets) == pytest.approx(theta0, abs=1e-11)
     rng = np.random.default_rng(2)
     noisy = targets + rng.normal(0.0, 2.0, (6, 2, 2))  # inconsistent targets: least squares over cameras
-    theta = solve_joint(CS, f_tip, LIMITS, noisy)
+    theta = solve_joint(CS, ARM.pivot, ARM.length, LIMITS, noisy)
     assert theta.shape == (6,)
     fine = np.linspace(*LIMITS, 200_001)
     h = project(CS[:, None, :], f_tip(fine)[None])  # (J, M, 2)
@@ -120,7 +120,7 @@ def test_solve_joint_round_trip_and_least_squares():
         phi_theta = np.sum((project(CS, f_tip(theta[k])[None, :]) - noisy[k]) ** 2)
         assert phi_theta <= phi.min() + 1e-9
     beyond = project(CS, f_tip(LIMITS[1] + 0.2)[None, :])
-    assert solve_joint(CS, f_tip, LIMITS, beyond) == LIMITS[1]
+    assert solve_joint(CS, ARM.pivot, ARM.length, LIMITS, beyond) == LIMITS[1]
 
 
 def test_locate_round_trip_and_degenerate_cameras():
@@ -151,6 +151,6 @@ def test_flattened_models_locate_the_target_and_solve_the_terminal_joint():
     assert np.linalg.norm(locate(fits(None), x_B) - B) > 0.05  # unflattened: centimetres off at 3 m
     tip = f_tip(THETA_T)
     x_tip = np.array([image(cam, tip) for cam in CAMS])
-    assert solve_joint(fits(tip), f_tip, LIMITS, x_tip) == pytest.approx(THETA_T, abs=1e-10)
-    delta, theta_closest = distance_to_trace(fits(tip)[0], f_tip, LIMITS, x_tip[0])
+    assert solve_joint(fits(tip), ARM.pivot, ARM.length, LIMITS, x_tip) == pytest.approx(THETA_T, abs=1e-10)
+    delta, theta_closest = distance_to_trace(fits(tip)[0], ARM.pivot, ARM.length, LIMITS, x_tip[0])
     assert abs(delta) < 1e-8 and theta_closest == pytest.approx(THETA_T, abs=1e-10)

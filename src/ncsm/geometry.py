@@ -8,8 +8,12 @@ Functions are vectorised over a leading batch axis where that is natural.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from ncsm.jit import kernel
 
 Array = NDArray[np.float64]
 
@@ -79,23 +83,49 @@ def small_rotation(angles: ArrayLike) -> Array:
     return rot_z(c) @ rot_y(b) @ rot_x(a)
 
 
+@kernel
+def _cart_to_world(pose: Array, p_K: Array) -> Array:
+    out = np.empty_like(p_K)
+    for n in range(p_K.shape[0]):
+        c, s = math.cos(pose[n, 2]), math.sin(pose[n, 2])
+        out[n, 0] = pose[n, 0] + c * p_K[n, 0] - s * p_K[n, 1]
+        out[n, 1] = pose[n, 1] + s * p_K[n, 0] + c * p_K[n, 1]
+        out[n, 2] = p_K[n, 2]
+    return out
+
+
+@kernel
+def world_to_cart_point(x: float, y: float, phi: float, p_W: Array) -> Array:
+    """One point p_W (3,) in W expressed in K of the cart pose (x, y, φ); (0, 0, φ) rotates a direction."""
+    c, s = math.cos(phi), math.sin(phi)
+    dx, dy = p_W[0] - x, p_W[1] - y
+    return np.array([c * dx + s * dy, -s * dx + c * dy, p_W[2]])
+
+
+@kernel
+def _world_to_cart(pose: Array, p_W: Array) -> Array:
+    out = np.empty_like(p_W)
+    for n in range(p_W.shape[0]):
+        out[n] = world_to_cart_point(pose[n, 0], pose[n, 1], pose[n, 2], p_W[n])
+    return out
+
+
+def _pairwise(kernel_fn, pose: ArrayLike, p: ArrayLike) -> Array:
+    pose, p = np.asarray(pose, dtype=float), np.asarray(p, dtype=float)
+    batch = np.broadcast_shapes(pose.shape[:-1], p.shape[:-1])
+    flat_pose = np.ascontiguousarray(np.broadcast_to(pose, (*batch, 3)).reshape(-1, 3))
+    flat_p = np.ascontiguousarray(np.broadcast_to(p, (*batch, 3)).reshape(-1, 3))
+    return kernel_fn(flat_pose, flat_p).reshape(*batch, 3)
+
+
 def cart_to_world(pose: ArrayLike, p_K: ArrayLike) -> Array:
     """Points in K (..., 3) to W for cart pose(s) (x, y, phi) of shape (..., 3)."""
-    pose = np.asarray(pose, dtype=float)
-    p_K = np.asarray(p_K, dtype=float)
-    c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-    x = pose[..., 0] + c * p_K[..., 0] - s * p_K[..., 1]
-    y = pose[..., 1] + s * p_K[..., 0] + c * p_K[..., 1]
-    return np.stack([x, y, np.broadcast_to(p_K[..., 2], x.shape)], axis=-1)
+    return _pairwise(_cart_to_world, pose, p_K)
 
 
 def world_to_cart(pose: ArrayLike, p_W: ArrayLike) -> Array:
     """Points in W (..., 3) to K for cart pose(s) (x, y, phi); inverse of cart_to_world."""
-    pose = np.asarray(pose, dtype=float)
-    p_W = np.asarray(p_W, dtype=float)
-    c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-    dx, dy = p_W[..., 0] - pose[..., 0], p_W[..., 1] - pose[..., 1]
-    return np.stack([c * dx + s * dy, -s * dx + c * dy, np.broadcast_to(p_W[..., 2], dx.shape)], axis=-1)
+    return _pairwise(_world_to_cart, pose, p_W)
 
 
 def target_frame(normal_W: ArrayLike) -> Array:

@@ -86,22 +86,41 @@ def link_rotation(theta3: ArrayLike) -> Array:
     return np.stack([np.stack([c, z, -s], -1), np.stack([z, o, z], -1), np.stack([s, z, c], -1)], -2)
 
 
+@kernel
+def link_points(theta3: float, pivot: Array, p_L: Array) -> Array:
+    """Cart-frame positions (M, 3) of link-frame points p_L (M, 3) at one joint angle θ3 (rad):
+    pivot + R_KL(θ3) p_L with R_KL the rotation about y_K by −θ3 (``link_rotation``)."""
+    c, s = math.cos(theta3), math.sin(theta3)
+    out = np.empty((p_L.shape[0], 3))
+    for m in range(p_L.shape[0]):
+        out[m, 0] = pivot[0] + c * p_L[m, 0] - s * p_L[m, 2]
+        out[m, 1] = pivot[1] + p_L[m, 1]
+        out[m, 2] = pivot[2] + s * p_L[m, 0] + c * p_L[m, 2]
+    return out
+
+
+@kernel
+def _arm_points_many(theta3: Array, pivot: Array, p_L: Array) -> Array:
+    out = np.empty((theta3.shape[0], p_L.shape[0], 3))
+    for n in range(theta3.shape[0]):
+        out[n] = link_points(theta3[n], pivot, p_L)
+    return out
+
+
 def arm_points(theta3: ArrayLike, pivot: ArrayLike, p_L: ArrayLike) -> Array:
     """Cart-frame positions f(Θ) of link-frame points p_L (M, 3) at joint angles θ3 (...).
 
     Returns shape (..., M, 3). The tip is p_L = (length, 0, 0).
     """
-    R = link_rotation(theta3)
-    p_L = np.asarray(p_L, dtype=float)
-    return np.asarray(pivot, dtype=float) + np.einsum("...ij,mj->...mi", R, p_L)
+    t = np.asarray(theta3, dtype=float)
+    p_L = np.ascontiguousarray(p_L, dtype=float).reshape(-1, 3)
+    out = _arm_points_many(np.ascontiguousarray(t.reshape(-1)), np.asarray(pivot, dtype=float), p_L)
+    return out.reshape(*t.shape, p_L.shape[0], 3)
 
 
 def tip_point(theta3: ArrayLike, pivot: ArrayLike, length: float) -> Array:
     """Cart-frame tip position (..., 3) at joint angle(s) θ3: pivot + length·(cos θ3, 0, sin θ3).
 
-    The same as ``arm_points`` of the link point (length, 0, 0), written out
-    because the trace searches call it thousands of times per maneuver.
+    ``arm_points`` of the link point (length, 0, 0).
     """
-    t = np.asarray(theta3, dtype=float)
-    p = np.asarray(pivot, dtype=float)
-    return np.stack([p[0] + length * np.cos(t), np.broadcast_to(p[1], t.shape), p[2] + length * np.sin(t)], axis=-1)
+    return arm_points(theta3, pivot, np.array([[float(length), 0.0, 0.0]]))[..., 0, :]

@@ -86,12 +86,12 @@ def camera_space(result: SimResult, path: str | Path) -> None:
             sc_ = ax.scatter(tgt[:, 0], tgt[:, 1], c=t, s=5, cmap="plasma", label="B's image (colour = time)")
             fig.colorbar(sc_, ax=ax, label="t (s)", shrink=0.8)
         if C is not None:
-            _, uv = trace(C[c], arm.tip, arm.limits, num=400)
+            _, uv = trace(C[c], arm.pivot, arm.length, arm.limits, num=400)
             uv = uv + principal
             ax.plot(uv[:, 0], uv[:, 1], "-", color="black", lw=1.5, label="tip trace over the joint range (final C)")
         if C is not None and b_final is not None:
             b = b_final[c]
-            delta, th = distance_to_trace(C[c], arm.tip, arm.limits, b - principal)
+            delta, th = distance_to_trace(C[c], arm.pivot, arm.length, arm.limits, b - principal)
             foot = project(C[c], arm.tip(th)) + principal
             ax.plot(*b, "o", color="crimson", ms=8, mfc="none", label="B, final (averaged frames)")
             zoom.plot(uv[:, 0], uv[:, 1], "-k", lw=1.2, label="tip trace")

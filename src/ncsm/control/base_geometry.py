@@ -9,8 +9,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
-from ncsm.sensors.camera import CameraModel, to_camera_frame
+from ncsm.jit import kernel
+from ncsm.sensors.camera import CameraArrays
+from ncsm.smallmat import matmul
+
+Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -43,31 +48,47 @@ def arc_to_target(p_KB: np.ndarray, reach: float) -> Arc:
     return Arc(R, alpha, R * alpha)
 
 
-def target_point_rates(p_KB: np.ndarray, r: float, b: float) -> np.ndarray:
+@kernel
+def target_point_rates(p_KB: Array, r: float, b: float) -> Array:
     """∂ṗ_KB/∂θ̇ (3, 2): how a world-fixed point moves in K per unit wheel rate.
 
     For cart speed v and yaw rate ω, a fixed point moves in K as
     ṗ = (−v + ω y, −ω x, 0), with v = r(θ̇1+θ̇2)/2, ω = −(r/b)(θ̇1−θ̇2).
     """
-    x, y = float(p_KB[0]), float(p_KB[1])
-    d_vw = np.array([[-1.0, y], [0.0, -x], [0.0, 0.0]])  # ∂ṗ/∂(v, ω)
-    vw_theta = np.array([[0.5 * r, 0.5 * r], [-r / b, r / b]])  # ∂(v, ω)/∂θ̇
-    return d_vw @ vw_theta
+    x, y = p_KB[0], p_KB[1]
+    out = np.zeros((3, 2))
+    for i in range(2):  # ∂v/∂θ̇_i = r/2, ∂ω/∂θ̇_i = ∓r/b (left −, right +)
+        dv, dw = 0.5 * r, (2 * i - 1) * r / b
+        out[0, i] = -dv + dw * y
+        out[1, i] = -dw * x
+    return out
 
 
-def pinhole_jacobian(cam: CameraModel, p_K: np.ndarray) -> np.ndarray:
-    """∂(u, v)/∂p_K (2, 3) of an undistorted pinhole at a cart-frame point."""
-    X, Y, Z = to_camera_frame(cam, p_K)
-    f = cam.focal_px
-    d_img_dC = (f / Z) * np.array([[1.0, 0.0, -X / Z], [0.0, 1.0, -Y / Z]])
-    return d_img_dC @ cam.R_KC.T
+@kernel
+def pinhole_jacobian(cams: CameraArrays, j: int, p_K: Array) -> Array:
+    """∂(u, v)/∂p_K (2, 3) of camera j's undistorted pinhole at a cart-frame point."""
+    R, f = cams.R_KC[j], cams.focal_px[j]
+    d = p_K - cams.p_KO[j]
+    X = R[0, 0] * d[0] + R[1, 0] * d[1] + R[2, 0] * d[2]
+    Y = R[0, 1] * d[0] + R[1, 1] * d[1] + R[2, 1] * d[2]
+    Z = R[0, 2] * d[0] + R[1, 2] * d[1] + R[2, 2] * d[2]
+    out = np.empty((2, 3))
+    for k in range(3):  # (f/Z)[[1, 0, −X/Z], [0, 1, −Y/Z]] · R_KCᵀ
+        out[0, k] = (f / Z) * (R[k, 0] - X / Z * R[k, 2])
+        out[1, k] = (f / Z) * (R[k, 1] - Y / Z * R[k, 2])
+    return out
 
 
-def image_jacobian(cams: tuple[CameraModel, ...], p_KB: np.ndarray, r: float, b: float) -> np.ndarray:
+@kernel
+def image_jacobian(cams: CameraArrays, p_KB: Array, r: float, b: float) -> Array:
     """The paper's J (2·n_cameras × 2): rates of B's image coordinates per wheel rate.
 
     Built from the nominal ("prior calibration") cameras and the nominal r, b at
     the current estimate of B in K.
     """
     rates = target_point_rates(p_KB, r, b)
-    return np.vstack([pinhole_jacobian(cam, p_KB) @ rates for cam in cams])
+    J = cams.focal_px.shape[0]
+    out = np.empty((2 * J, 2))
+    for j in range(J):
+        out[2 * j:2 * j + 2] = matmul(pinhole_jacobian(cams, j, p_KB), rates)
+    return out

@@ -1,11 +1,13 @@
 """The controller's camera-space estimator: samples in, one flattened C per camera out.
 
-This is the stateful wrapper a controller keeps around the pure functions of
-``ncsm.csm``: it stores (θ3, cue images) pairs from the delivered samples,
-fits each camera's C weighted toward the terminal θ3 and flattened at the
-nominal tip there, and answers the questions the maneuver asks in pixel
-coordinates: the trace point nearest to B, B's position in K, and the θ3 that
-puts the tip on B in every camera.
+This is the stateful wrapper a controller keeps around the compiled functions
+of ``ncsm.csm``. Each delivered sample's cue images are stored, per camera, as
+their contribution to the moments of Γ* (``ncsm.csm.Moments``: unit weight,
+positions from the nominal arm at the sample's θ3, relative to the nominal
+pivot), so a refit weighted toward any terminal θ3 is one weighted sum over the
+samples and an O(1) solve, however many samples have arrived. It answers the
+questions the maneuver asks in pixel coordinates: the trace point nearest to B,
+B's position in K, and the θ3 that puts the tip on B in every camera.
 """
 
 from __future__ import annotations
@@ -13,24 +15,101 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import brentq
+from numpy.typing import NDArray
 
 from ncsm.belief import Belief
 from ncsm.control.base_strategies import TracePoint
-from ncsm.csm import (
-    CSMFit,
-    Flatten,
-    distance_to_trace,
-    estimate,
-    estimate_focal,
-    initial_from_camera,
-    project,
-    solve_joint,
-)
-from ncsm.csm.model import model_matrix, optical_axis
+from ncsm.csm import CSMFit, Flatten, Moments, estimate_focal, estimate_moments, initial_from_camera
+from ncsm.csm.estimation import moments
+from ncsm.csm.model import srt
+from ncsm.csm.targeting import closest, signed_distance, trace_coefficients
+from ncsm.csm.weights import weights_by_proximity
 from ncsm.errors import EstimationError
+from ncsm.jit import kernel
+from ncsm.kinematics import link_points
 from ncsm.sensors.camera import to_camera_frame
 from ncsm.sensors.vision import VisualSample
+from ncsm.smallmat import tmatvec
+
+Array = NDArray[np.float64]
+
+WEIGHT_FLOOR = 1e-3  # every sample keeps at least this weight: far samples still pin the model's scale
+ROW_GRID = 64  # coarse points over the joint range when looking for the trace point on B's row
+
+
+@kernel
+def _sample_moments(theta3: float, pivot: Array, cues_L: Array, x: Array, out: Array, lo: Array,
+                    hi: Array) -> Array:
+    """Per camera, the unit-weight moments (6·10,) of one sample's detected cues into ``out`` (J, 60);
+    the box [lo, hi] (J, 3) grows to hold them. x (J, M, 2): images, NaN where missed. Returns the count
+    of detected cues per camera (J,)."""
+    P = link_points(theta3, pivot, cues_L)
+    J, M = x.shape[0], x.shape[1]
+    counts = np.zeros(J)
+    Pj, xj = np.empty((M, 3)), np.empty((M, 2))
+    for j in range(J):
+        n = 0
+        for m in range(M):
+            if np.isfinite(x[j, m, 0]) and np.isfinite(x[j, m, 1]):
+                Pj[n], xj[n] = P[m], x[j, m]
+                for k in range(3):
+                    lo[j, k] = min(lo[j, k], P[m, k])
+                    hi[j, k] = max(hi[j, k], P[m, k])
+                n += 1
+        counts[j] = n
+        W = np.zeros((n, 3))
+        W[:, 0] = 1.0
+        W[:, 2] = 1.0
+        out[j] = moments(Pj[:n], xj[:n], W).ravel()
+    return counts
+
+
+@kernel
+def _row_point(T: Array, lo: float, hi: float, y: float) -> tuple[bool, float]:
+    """The first θ3 (from the lower limit) where the trace T (1, 3, 2) crosses image row y, refined by
+    bisection to 1e-14 rad; found False when the trace does not span that row."""
+    a, b, e = T[0, 0, 1], T[0, 1, 1], T[0, 2, 1]
+    step = (hi - lo) / (ROW_GRID - 1)
+    prev = a + b * math.cos(lo) + e * math.sin(lo) - y
+    for g in range(1, ROW_GRID):
+        t1 = lo + g * step
+        cur = a + b * math.cos(t1) + e * math.sin(t1) - y
+        if np.sign(prev) != np.sign(cur):
+            left, right, f_left = t1 - step, t1, prev
+            while right - left > 1e-14:
+                mid = 0.5 * (left + right)
+                f_mid = a + b * math.cos(mid) + e * math.sin(mid) - y
+                if f_mid == 0.0:
+                    return True, mid
+                if np.sign(f_mid) == np.sign(f_left):
+                    left, f_left = mid, f_mid
+                else:
+                    right = mid
+            return True, 0.5 * (left + right)
+        prev = cur
+    return False, 0.0
+
+
+@kernel
+def _locate(Cs: Array, depth_ref: Array, reference: Array, x: Array) -> tuple[bool, Array]:
+    """B in K (3,) from its images x (J, 2) through the flattened models (``CameraSpaceEstimator.locate``)."""
+    J = Cs.shape[0]
+    M = np.empty((2 * J, 3))
+    y = np.empty(2 * J)
+    for j in range(J):
+        S = srt(Cs[j])
+        s = Cs[j, 0] ** 2 + Cs[j, 1] ** 2 + Cs[j, 2] ** 2 + Cs[j, 3] ** 2
+        r3 = S[2] / s
+        Zr = depth_ref[j]
+        r3_ref = r3[0] * reference[j, 0] + r3[1] * reference[j, 1] + r3[2] * reference[j, 2]
+        for i in range(2):
+            for k in range(3):
+                M[2 * j + i, k] = Zr * S[i, k] - x[j, i] * r3[k]
+            y[2 * j + i] = x[j, i] * (Zr - r3_ref) - Zr * Cs[j, 4 + i]
+    U, sv, Vt = np.linalg.svd(M, full_matrices=False)
+    if sv[-1] <= 1e-9 * sv[0]:
+        return False, np.zeros(3)
+    return True, tmatvec(Vt, tmatvec(U, y) / sv)  # the least-squares solution V Σ⁻¹ Uᵀ y
 
 
 class CameraSpaceEstimator:
@@ -40,15 +119,24 @@ class CameraSpaceEstimator:
         self.b = belief
         self.width = math.radians(width_deg if width_deg is not None else belief.control.terminal_width_deg)
         self.limits = belief.arm.limits
+        n_cam = len(belief.cameras)
         self._principal = np.stack([cam.principal_px for cam in belief.cameras])  # (n_cam, 2)
-        self._theta3: list[float] = []
-        self._x: list[np.ndarray] = []  # each (n_cam, M, 2), relative to the principal point
+        self._origin = belief.arm.pivot.copy()  # positions are stored relative to it (well-conditioned sums)
+        self._pivot_rel = np.zeros(3)
+        self._cues_L = np.ascontiguousarray(belief.arm.cues_L)
+        self._n = 0
+        self._theta3 = np.empty(256)
+        self._Q = np.empty((n_cam, 256, 60))  # per camera and sample: unit-weight moments
+        self._counts = np.empty((n_cam, 256))  # detected cues
+        self._lo = np.full((n_cam, 3), np.inf)
+        self._hi = np.full((n_cam, 3), -np.inf)
         self.fits: list[CSMFit] | None = None
+        self._traces: Array | None = None  # (n_cam, 3, 2) tip-image coefficients of the current fits
         self.focal_px = [cam.focal_px for cam in belief.cameras]  # f0 for flattening; refined from data
 
     @property
     def n_samples(self) -> int:
-        return len(self._theta3)
+        return self._n
 
     @property
     def C(self) -> np.ndarray | None:
@@ -57,31 +145,35 @@ class CameraSpaceEstimator:
 
     def add(self, sample: VisualSample) -> None:
         """Store a sample's arm angle (encoder) and cue images."""
-        self._theta3.append(sample.encoders.theta3)
-        self._x.append(sample.cues_uv - self._principal[:, None, :])
+        n = self._n
+        if n == len(self._theta3):  # grow by doubling
+            self._theta3 = np.concatenate([self._theta3, np.empty(n)])
+            self._Q = np.concatenate([self._Q, np.empty_like(self._Q)], axis=1)
+            self._counts = np.concatenate([self._counts, np.empty_like(self._counts)], axis=1)
+        th = float(sample.encoders.theta3)
+        self._theta3[n] = th
+        x = np.ascontiguousarray(sample.cues_uv - self._principal[:, None, :])
+        self._counts[:, n] = _sample_moments(th, self._pivot_rel, self._cues_L, x, self._Q[:, n], self._lo, self._hi)
+        self._n = n + 1
 
     def tip(self, theta3: np.ndarray | float) -> np.ndarray:
         return self.b.arm.tip(theta3)
 
-    def _problem(self, c: int, theta3_terminal: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Camera c's samples: cue positions P (n, 3), images x (n, 2), weights (n,), flattening reference (3,).
-
-        Weights: Gaussian in θ3 around the terminal θ3 (floor 1e-3), uniform if None.
-        Reference: the nominal tip at the terminal θ3 (mid-range if None).
-        """
-        lo, hi = self.limits
-        th = np.array(self._theta3)
-        P = self.b.arm.cues(th)  # (N, M, 3)
+    def _moments(self, c: int, theta3_terminal: float | None) -> Moments:
+        """Camera c's samples weighted toward θ3_terminal (Gaussian, floor WEIGHT_FLOOR; uniform if None)."""
+        n = self._n
         if theta3_terminal is None:
-            w = np.ones_like(th)
+            w = np.ones(n)
         else:
-            w = np.maximum(np.exp(-0.5 * ((th - theta3_terminal) / self.width) ** 2), 1e-3)
-        w = np.repeat(w, P.shape[1])
-        P = P.reshape(-1, 3)
-        x = np.stack([xi[c] for xi in self._x]).reshape(-1, 2)
-        ok = np.all(np.isfinite(x), axis=1)
-        ref = self.tip(0.5 * (lo + hi) if theta3_terminal is None else theta3_terminal)
-        return P[ok], x[ok], w[ok], ref
+            w = np.maximum(weights_by_proximity(self._theta3[:n], theta3_terminal, self.width), WEIGHT_FLOOR)
+        M = (w @ self._Q[c, :n]).reshape(6, 10)
+        return Moments(M=M, n_positive=int(self._counts[c, :n].sum()), lo=self._lo[c], hi=self._hi[c],
+                       origin=self._origin)
+
+    def _reference(self, theta3_terminal: float | None) -> np.ndarray:
+        """The flattening reference: the nominal tip at the terminal θ3 (mid-range if None)."""
+        lo, hi = self.limits
+        return self.tip(0.5 * (lo + hi) if theta3_terminal is None else theta3_terminal)
 
     def _initial(self, c: int, ref: np.ndarray) -> np.ndarray:
         """Branch choice: the previous fit, or the nominal camera's weak perspective at the reference."""
@@ -92,12 +184,11 @@ class CameraSpaceEstimator:
 
     def fit(self, theta3_terminal: float | None) -> None:
         """Refit every camera's C (paper Γ*), weighted toward ``theta3_terminal`` and flattened at the tip there."""
-        fits = []
-        for c in range(len(self.b.cameras)):
-            P, x, w, ref = self._problem(c, theta3_terminal)
-            fits.append(estimate(P, x, weights=w, initial=self._initial(c, ref),
-                                 flatten=Flatten(focal_px=self.focal_px[c], reference=ref)))
-        self.fits = fits
+        ref = self._reference(theta3_terminal)
+        self.fits = [estimate_moments(self._moments(c, theta3_terminal), initial=self._initial(c, ref),
+                                      flatten=Flatten(focal_px=self.focal_px[c], reference=ref))
+                     for c in range(len(self.b.cameras))]
+        self._traces = trace_coefficients(self.C, self.b.arm.pivot, self.b.arm.length)
 
     def calibrate_focal(self, theta3_terminal: float | None) -> None:
         """Replace each camera's f0 by the focal length the samples' perspective implies (``estimate_focal``).
@@ -109,35 +200,32 @@ class CameraSpaceEstimator:
         """
         if self.b.control.focal == "nominal":
             return
+        ref = self._reference(theta3_terminal)
         for c in range(len(self.b.cameras)):
-            P, x, _, ref = self._problem(c, theta3_terminal)
-            self.focal_px[c] = estimate_focal(P, x, self._initial(c, ref), ref, self.b.cameras[c].focal_px).focal_px
+            self.focal_px[c] = estimate_focal(self._moments(c, None), self._initial(c, ref), ref,
+                                              self.b.cameras[c].focal_px).focal_px
 
     # ------------------------------------------------------------ questions in pixels
 
     def predict_tip(self, c: int, theta3: np.ndarray | float) -> np.ndarray:
         """Model image (px) of the nominal tip at θ3 in camera c."""
-        assert self.fits is not None
-        return project(self.fits[c].C, self.tip(theta3)) + self._principal[c]
+        assert self._traces is not None
+        T = self._traces[c]
+        return T[0] + np.multiply.outer(np.cos(theta3), T[1]) + np.multiply.outer(np.sin(theta3), T[2]) \
+            + self._principal[c]
 
     def trace_point(self, c: int, b_uv: np.ndarray, with_row: bool) -> TracePoint:
         """Fig. 2's δ for B's image ``b_uv`` (px) in camera c and, if ``with_row``, the trace point on B's row."""
-        assert self.fits is not None
-        C = self.fits[c].C
+        assert self._traces is not None
+        T = self._traces[c:c + 1]
         x = b_uv - self._principal[c]
-        delta, theta = distance_to_trace(C, self.tip, self.limits, x)
-        closest = self.predict_tip(c, float(theta))
-        return TracePoint(closest, float(delta), float(theta), self._row_point(C, x[1], c) if with_row else None)
-
-    def _row_point(self, C: np.ndarray, y: float, c: int) -> np.ndarray | None:
         lo, hi = self.limits
-        grid = np.linspace(lo, hi, 64)
-        dy = project(C, self.tip(grid))[:, 1] - y
-        k = np.flatnonzero(np.sign(dy[:-1]) != np.sign(dy[1:]))
-        if len(k) == 0:
-            return None
-        th = brentq(lambda t: float(project(C, self.tip(t))[1] - y), grid[k[0]], grid[k[0] + 1], xtol=1e-14)
-        return self.predict_tip(c, th)
+        delta, theta = signed_distance(T, lo, hi, x)
+        row = None
+        if with_row:
+            found, th_row = _row_point(T, lo, hi, x[1])
+            row = self.predict_tip(c, th_row) if found else None
+        return TracePoint(self.predict_tip(c, theta), float(delta), float(theta), row)
 
     def locate(self, b_uv: np.ndarray) -> np.ndarray:
         """B's position in K (m) from its image in every camera (px), through the flattened models.
@@ -150,26 +238,18 @@ class CameraSpaceEstimator:
         it stays right for a target metres deeper than the samples.
         """
         assert self.fits is not None
-        rows, rhs = [], []
-        for c, fit in enumerate(self.fits):
-            x = b_uv[c] - self._principal[c]
-            fl = fit.flattening
-            Zr, Pref = fl.depth_ref, fl.reference
-            r3 = optical_axis(fit.C)
-            A = model_matrix(fit.C)
-            rows.append(Zr * A - np.outer(x, r3))
-            rhs.append(x * (Zr - r3 @ Pref) - Zr * fit.C[4:6])
-        M, y = np.vstack(rows), np.concatenate(rhs)
-        sv = np.linalg.svd(M, compute_uv=False)
-        if sv[-1] <= 1e-9 * sv[0]:
+        depth = np.array([f.flattening.depth_ref for f in self.fits])
+        ref = np.stack([f.flattening.reference for f in self.fits])
+        ok, p = _locate(self.C, depth, ref, np.ascontiguousarray(b_uv - self._principal))
+        if not ok:
             raise EstimationError("the camera models do not triangulate B")
-        return np.linalg.lstsq(M, y, rcond=None)[0]
+        return p
 
     def solve_joint(self, b_uv: np.ndarray) -> float:
         """θ3 that best puts the tip on B's image in all cameras (least squares over cameras)."""
-        assert self.fits is not None
-        x = b_uv - self._principal
-        return float(solve_joint(self.C, self.tip, self.limits, x))
+        assert self._traces is not None
+        lo, hi = self.limits
+        return float(closest(self._traces, lo, hi, np.ascontiguousarray(b_uv - self._principal))[0])
 
     def theta3_for_height(self, z: float) -> float:
         """Nominal θ3 whose tip is at height z (m), clipped to the joint limits."""

@@ -35,7 +35,9 @@ from ncsm.control.base_strategies import BaseView, make_strategy, saturate
 from ncsm.control.camera_models import CameraSpaceEstimator
 from ncsm.control.interface import Command
 from ncsm.control.trajectory import Quintic
-from ncsm.kinematics import advance_pose
+from ncsm.geometry import world_to_cart_point
+from ncsm.kinematics import arc_step
+from ncsm.sensors.camera import camera_arrays
 from ncsm.sensors.vision import Encoders, VisualSample
 
 SETTLE_S = 0.15  # s the wheels get to come to rest before frames are averaged
@@ -51,6 +53,7 @@ class CSMManeuver:
         self.cfg = belief.control
         self.strategy = make_strategy(self.cfg.base, self.cfg.reduction)
         self.est = CameraSpaceEstimator(belief)
+        self.cams = camera_arrays(belief.cameras)  # the nominal cameras, for the image Jacobian
         lo, hi = belief.arm.limits
         self.rest = hi  # arm "out of the way": raised
         self.sweep_low = lo + SWEEP_MARGIN  # stay off the hard stop
@@ -87,7 +90,7 @@ class CSMManeuver:
         p_KB = self.est.locate(b_uv)
         rows = self.strategy.uses_rows
         traces = tuple(self.est.trace_point(c, b_uv[c], rows) for c in range(len(self.b.cameras)))
-        J = image_jacobian(self.b.cameras, p_KB, self.b.wheel_radius, self.b.track)
+        J = image_jacobian(self.cams, p_KB, self.b.wheel_radius, self.b.track)
         return BaseView(b_uv, traces, J, p_KB, self.est.reach(p_KB), self.b.wheel_radius, self.b.track)
 
     def _compensated_target(self, sample: VisualSample, enc: Encoders) -> np.ndarray:
@@ -97,11 +100,9 @@ class CSMManeuver:
         if self.p_KB is None or not np.any(d_theta):
             return b
         # B's estimated position now: undo the cart's motion since the sample (odometry, nominal r and b).
-        dpose = advance_pose(np.zeros(3), d_theta, self.b.wheel_radius, self.b.track)
-        c, s = math.cos(dpose[2]), math.sin(dpose[2])
-        d = self.p_KB - np.array([dpose[0], dpose[1], 0.0])
-        p_now = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]])
-        J = image_jacobian(self.b.cameras, 0.5 * (p_now + self.p_KB), self.b.wheel_radius, self.b.track)
+        dx, dy, dphi = arc_step(0.0, 0.0, 0.0, d_theta[0], d_theta[1], self.b.wheel_radius, self.b.track)
+        p_now = world_to_cart_point(dx, dy, dphi, self.p_KB)
+        J = image_jacobian(self.cams, 0.5 * (p_now + self.p_KB), self.b.wheel_radius, self.b.track)
         return b + (J @ d_theta).reshape(b.shape)
 
     def _record(self, t: float, view: BaseView) -> None:

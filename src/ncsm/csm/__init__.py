@@ -5,7 +5,7 @@ See docs/csm.md for the procedure, the identifiability discussion and the
 measured figures.
 """
 
-from ncsm.csm.estimation import LOSSES, CSMFit, Flatten, Flattening, estimate
+from ncsm.csm.estimation import LOSSES, CSMFit, Flatten, Flattening, Moments, estimate, estimate_moments
 from ncsm.csm.focal import FocalFit, estimate_focal
 from ncsm.csm.model import (
     C_from_rotation,
@@ -29,9 +29,11 @@ __all__ = [
     "Flatten",
     "Flattening",
     "FocalFit",
+    "Moments",
     "distance_to_trace",
     "estimate",
     "estimate_focal",
+    "estimate_moments",
     "initial_from_camera",
     "jacobian_C",
     "jacobian_P",

@@ -9,7 +9,8 @@ residual grows quadratically with the error (measured on the default
 platform: cost ×4 for ±2 %, prediction at the terminus off by 0.13 px for
 ±5 %). So the sweep's perspective signal identifies f: we take the f that
 minimises the flattened fit's cost Γ*, a 1-D bounded problem solved by
-Brent's method, each evaluation one ``estimate`` call.
+Brent's method, each evaluation one fit from the samples' moments
+(``estimate_moments``: O(1) in the number of samples).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from dataclasses import dataclass
 from numpy.typing import ArrayLike
 from scipy.optimize import minimize_scalar
 
-from ncsm.csm.estimation import CSMFit, Flatten, estimate
+from ncsm.csm.estimation import CSMFit, Flatten, Moments, estimate_moments
 from ncsm.errors import EstimationError
 
 
@@ -33,34 +34,32 @@ class FocalFit:
 
 
 def estimate_focal(
-    P: ArrayLike,
-    x: ArrayLike,
+    samples: Moments,
     initial: ArrayLike,
     reference: ArrayLike,
     focal_guess: float,
-    weights: ArrayLike | None = None,
     rel_bounds: tuple[float, float] = (0.7, 1.3),
     rel_tol: float = 1e-4,
 ) -> FocalFit:
     """The focal length (px) whose flattening makes the samples most nearly weak-perspective.
 
-    P (N, 3) cart-frame cue positions (m), x (N, 2) their images relative to
-    the principal point (px), initial the branch-defining C (see ``estimate``),
-    reference the flattening reference P_ref (m, K), focal_guess the nominal
-    f0 (px). Searches f in focal_guess·rel_bounds. Requires samples with depth
-    spread (an arm sweep); raises EstimationError when the cost does not
-    discriminate (flat within rounding), i.e. f is not observable.
+    samples: the weighted samples' ``Moments`` (``Moments.of(P, x, weights)`` for cart-frame cue positions
+    P (N, 3), m, and their images x (N, 2), px relative to the principal point); initial the
+    branch-defining C (see ``estimate``), reference the flattening reference P_ref (m, K), focal_guess
+    the nominal f0 (px). Searches f in focal_guess·rel_bounds. Requires samples with depth spread (an arm
+    sweep); raises EstimationError when the cost does not discriminate (flat within rounding), i.e. f is
+    not observable.
     """
     lo, hi = (focal_guess * b for b in rel_bounds)
 
-    def cost(f: float) -> float:
-        return estimate(P, x, weights=weights, initial=initial, flatten=Flatten(focal_px=f, reference=reference)).cost
+    def fit(f: float) -> CSMFit:
+        return estimate_moments(samples, initial=initial, flatten=Flatten(focal_px=f, reference=reference))
 
-    res = minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": rel_tol * focal_guess})
-    c_lo, c_hi = cost(lo), cost(hi)
-    if not (min(c_lo, c_hi) > res.fun * (1 + 1e-6) + 1e-12):
+    res = minimize_scalar(lambda f: fit(f).cost, bounds=(lo, hi), method="bounded",
+                          options={"xatol": rel_tol * focal_guess})
+    c_lo, c_hi = fit(lo).cost, fit(hi).cost
+    if not (min(c_lo, c_hi) > res.fun * (1 + 1e-6) + 1e-12 + samples.rounding):
         raise EstimationError(f"focal length not observable from these samples (cost {res.fun:.3g} at best, "
                               f"{c_lo:.3g} / {c_hi:.3g} at the bounds)")
     f = float(res.x)
-    fit = estimate(P, x, weights=weights, initial=initial, flatten=Flatten(focal_px=f, reference=reference))
-    return FocalFit(f, fit, int(res.nfev) + 3)
+    return FocalFit(f, fit(f), int(res.nfev) + 3)

@@ -26,6 +26,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ncsm.jit import kernel
+
 Array = NDArray[np.float64]
 
 
@@ -54,36 +56,63 @@ def _coefficients() -> Array:
     return T
 
 
-_T = _coefficients()
+_T = _coefficients()  # a global array: Numba freezes it into the kernels as a constant
+
+
+@kernel
+def srt(C: Array) -> Array:
+    """s·Rᵀ (3, 3) of q = C[:4]: rows s·r1, s·r2 (the model matrix A) and s·r3."""
+    out = np.zeros((3, 3))
+    for k in range(4):
+        for m in range(4):
+            qq = C[k] * C[m]
+            for i in range(3):
+                for j in range(3):
+                    out[i, j] += _T[k, m, i, j] * qq
+    return out
+
+
+@kernel
+def matrix_derivative(C: Array) -> Array:
+    """∂A/∂C_k for k = 1…4, shape (4, 2, 3): A is quadratic in q, so ∂A/∂q_k = 2 Σ_l T[k, l] q_l."""
+    out = np.zeros((4, 2, 3))
+    for k in range(4):
+        for m in range(4):
+            for i in range(2):
+                for j in range(3):
+                    out[k, i, j] += 2.0 * _T[k, m, i, j] * C[m]
+    return out
+
+
+@kernel
+def project_points(C: Array, P: Array) -> Array:
+    """h*(P_i, C) (n, 2), px, of cart-frame points P (n, 3), m, for one C (6,)."""
+    A = srt(C)
+    out = np.empty((P.shape[0], 2))
+    for n in range(P.shape[0]):
+        for i in range(2):
+            out[n, i] = A[i, 0] * P[n, 0] + A[i, 1] * P[n, 1] + A[i, 2] * P[n, 2] + C[4 + i]
+    return out
+
+
+@kernel
+def _srt_many(C: Array) -> Array:
+    out = np.empty((C.shape[0], 3, 3))
+    for n in range(C.shape[0]):
+        out[n] = srt(C[n])
+    return out
 
 
 def _scaled_rotation_T(C: Array) -> Array:
     """s·Rᵀ (..., 3, 3) of q = C[..., :4]: rows s·r1, s·r2, s·r3."""
-    q = C[..., :4]
-    batch = q.shape[:-1]
-    return ((q[..., :, None] * q[..., None, :]).reshape(*batch, 16) @ _T.reshape(16, 9)).reshape(*batch, 3, 3)
+    C = np.asarray(C, dtype=float)
+    batch = C.shape[:-1]
+    return _srt_many(np.ascontiguousarray(C.reshape(-1, C.shape[-1]))).reshape(*batch, 3, 3)
 
 
 def model_matrix(C: ArrayLike) -> Array:
     """The 2×3 matrix A(C) of h*(P, C) = A P + (C5, C6), shape (..., 2, 3), px/m."""
     return _scaled_rotation_T(np.asarray(C, dtype=float))[..., :2, :]
-
-
-def _derivative_operator(basis: Array) -> Array:
-    """D (4, 4·2·k) with ∂(A(C)·basis)/∂C_k = (C[:4] @ D).reshape(4, 2, k)[k], for a basis (3, k).
-
-    A is quadratic in q, so ∂A/∂q_k = 2 Σ_l T[k, l] q_l is linear in q.
-    """
-    return 2.0 * np.einsum("lkij,jb->lkib", _T[:, :, :2, :], basis).reshape(4, -1)
-
-
-_D = _derivative_operator(np.eye(3))
-
-
-def _matrix_derivative(C: Array) -> Array:
-    """∂A/∂C_k for k = 1…4, shape (..., 4, 2, 3)."""
-    q = C[..., :4]
-    return (q @ _D).reshape(*q.shape[:-1], 4, 2, 3)
 
 
 def project(C: ArrayLike, P: ArrayLike) -> Array:
@@ -93,19 +122,32 @@ def project(C: ArrayLike, P: ArrayLike) -> Array:
     """
     C = np.asarray(C, dtype=float)
     P = np.asarray(P, dtype=float)
+    if C.ndim == 1:  # one C for all points: the kernel
+        return project_points(C, np.ascontiguousarray(P.reshape(-1, 3))).reshape(*P.shape[:-1], 2)
     A = model_matrix(C)
-    if A.ndim == 2:  # one C for all points: a single matrix product
-        return P @ A.T + C[4:6]
     return (P[..., None, :] @ np.swapaxes(A, -1, -2))[..., 0, :] + C[..., 4:6]
+
+
+@kernel
+def _jacobian_C_many(C: Array, P: Array) -> Array:
+    out = np.zeros((P.shape[0], 2, 6))
+    for n in range(P.shape[0]):
+        dA = matrix_derivative(C[n])
+        for k in range(4):
+            for i in range(2):
+                out[n, i, k] = dA[k, i, 0] * P[n, 0] + dA[k, i, 1] * P[n, 1] + dA[k, i, 2] * P[n, 2]
+        out[n, 0, 4] = out[n, 1, 5] = 1.0
+    return out
 
 
 def jacobian_C(C: ArrayLike, P: ArrayLike) -> Array:
     """∂h*/∂C (..., 2, 6) at cart-frame points P (..., 3); px per unit of C."""
     C = np.asarray(C, dtype=float)
     P = np.asarray(P, dtype=float)
-    dq = np.einsum("...kij,...j->...ik", _matrix_derivative(C), P)
-    shape = dq.shape[:-2]
-    return np.concatenate([dq, np.broadcast_to(np.eye(2), (*shape, 2, 2))], axis=-1)
+    batch = np.broadcast_shapes(C.shape[:-1], P.shape[:-1])
+    flat_C = np.broadcast_to(C, (*batch, C.shape[-1])).reshape(-1, C.shape[-1])
+    flat_P = np.broadcast_to(P, (*batch, 3)).reshape(-1, 3)
+    return _jacobian_C_many(np.ascontiguousarray(flat_C), np.ascontiguousarray(flat_P)).reshape(*batch, 2, 6)
 
 
 def jacobian_P(C: ArrayLike, P: ArrayLike) -> Array:
@@ -140,27 +182,44 @@ def quaternion_from_rotation(R: ArrayLike) -> Array:
     diagonal and the others from off-diagonal sums, which keeps it exact near
     180° rotations.
     """
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
-    t = r00 + r11 + r22
-    if t >= max(r00, r11, r22):
-        w = 0.5 * (1.0 + t) ** 0.5
-        q = [w, (r21 - r12) / (4 * w), (r02 - r20) / (4 * w), (r10 - r01) / (4 * w)]
-    elif r00 >= max(r11, r22):
-        v = 0.5 * (1.0 + 2.0 * r00 - t) ** 0.5
-        q = [(r21 - r12) / (4 * v), v, (r10 + r01) / (4 * v), (r20 + r02) / (4 * v)]
-    elif r11 >= r22:
-        v = 0.5 * (1.0 + 2.0 * r11 - t) ** 0.5
-        q = [(r02 - r20) / (4 * v), (r10 + r01) / (4 * v), v, (r21 + r12) / (4 * v)]
-    else:
-        v = 0.5 * (1.0 + 2.0 * r22 - t) ** 0.5
-        q = [(r10 - r01) / (4 * v), (r20 + r02) / (4 * v), (r21 + r12) / (4 * v), v]
-    q = np.array(q)
-    return q if q[0] >= 0 else -q
+    return _quaternion(np.ascontiguousarray(R, dtype=float))
 
 
 def C_from_rotation(R_KC: ArrayLike, s: float, offset: ArrayLike) -> Array:
     """C (6,) of the weak-perspective camera with rotation R_KC, scale s (px/m) and offsets (C5, C6) in px."""
-    return np.concatenate([np.sqrt(s) * quaternion_from_rotation(R_KC), np.asarray(offset, dtype=float)])
+    return _C_from_rotation(np.ascontiguousarray(R_KC, dtype=float), float(s), np.asarray(offset, dtype=float))
+
+
+@kernel
+def _quaternion(R: Array) -> Array:
+    """``quaternion_from_rotation`` of a (3, 3) array."""
+    r00, r01, r02 = R[0, 0], R[0, 1], R[0, 2]
+    r10, r11, r12 = R[1, 0], R[1, 1], R[1, 2]
+    r20, r21, r22 = R[2, 0], R[2, 1], R[2, 2]
+    t = r00 + r11 + r22
+    q = np.empty(4)
+    if t >= max(r00, r11, r22):
+        w = 0.5 * (1.0 + t) ** 0.5
+        q[0], q[1], q[2], q[3] = w, (r21 - r12) / (4 * w), (r02 - r20) / (4 * w), (r10 - r01) / (4 * w)
+    elif r00 >= max(r11, r22):
+        v = 0.5 * (1.0 + 2.0 * r00 - t) ** 0.5
+        q[0], q[1], q[2], q[3] = (r21 - r12) / (4 * v), v, (r10 + r01) / (4 * v), (r20 + r02) / (4 * v)
+    elif r11 >= r22:
+        v = 0.5 * (1.0 + 2.0 * r11 - t) ** 0.5
+        q[0], q[1], q[2], q[3] = (r02 - r20) / (4 * v), (r10 + r01) / (4 * v), v, (r21 + r12) / (4 * v)
+    else:
+        v = 0.5 * (1.0 + 2.0 * r22 - t) ** 0.5
+        q[0], q[1], q[2], q[3] = (r10 - r01) / (4 * v), (r20 + r02) / (4 * v), (r21 + r12) / (4 * v), v
+    return q if q[0] >= 0 else -q
+
+
+@kernel
+def _C_from_rotation(R_KC: Array, s: float, offset: Array) -> Array:
+    """``C_from_rotation`` of arrays."""
+    C = np.empty(6)
+    C[:4] = np.sqrt(s) * _quaternion(R_KC)
+    C[4], C[5] = offset[0], offset[1]
+    return C
 
 
 def initial_from_camera(R_KC: ArrayLike, p_KO: ArrayLike, focal_px: float, depth_ref: float) -> Array:

@@ -10,32 +10,35 @@ match given images (used to estimate B's position, e.g. for the paper's arc
 strategy, §4.2, or as the flattening reference).
 
 Image coordinates are camera-space coordinates (px, relative to the principal
-point, see ``ncsm.csm.model``); f_tip is the nominal forward kinematics of the
-tip, a callable mapping θ3 (...) in rad to cart-frame points (..., 3) in m,
-e.g. ``lambda t: tip_point(t, pivot, length)``; limits = (θ_min, θ_max) in rad.
+point, see ``ncsm.csm.model``). The tip is the nominal arm's: a point at
+``length`` (m) from the joint axis through ``pivot`` (3,) in K, rotating in the
+cart's mid-plane, tip(θ3) = pivot + length·(cos θ3, 0, sin θ3)
+(``ncsm.kinematics.tip_point``); limits = (θ_min, θ_max) in rad. Its image in
+a camera is then h(θ3) = a + b cos θ3 + e sin θ3 (a = A·pivot + c, b and e the
+model matrix's x and z columns times length), so values and derivatives along
+the trace are exact and cheap.
 
 Closest points are found by a grid search over the limits (GRID points)
-followed by a bracketed Newton iteration on θ3 (central-difference
-derivatives of the model image, step FD_STEP), so they are exact to rounding
-rather than to the grid; a minimum at a joint limit is returned as that
-limit.
+followed by a bracketed Newton iteration on θ3 (analytic derivatives), so they
+are exact to rounding rather than to the grid; a minimum at a joint limit is
+returned as that limit. All of it runs in compiled kernels (``ncsm.jit``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ncsm.csm.model import model_matrix, project
+from ncsm.csm.model import model_matrix, project, srt
 from ncsm.errors import EstimationError
+from ncsm.jit import kernel
+from ncsm.kinematics import tip_point
 
 Array = NDArray[np.float64]
-TipFunction = Callable[[Array], Array]
 
 GRID = 256  # coarse search points over the joint range
-FD_STEP = 1e-4  # rad, for the first and second derivatives of the image along the trace
 NEWTON_MAX = 60
 THETA_TOL = 1e-13  # rad
 LOCATE_CONDITION_LIMIT = 1e8
@@ -48,60 +51,116 @@ def _limits(limits: ArrayLike) -> tuple[float, float]:
     return lo, hi
 
 
-def trace(C: ArrayLike, f_tip: TipFunction, limits: ArrayLike, num: int = 101) -> tuple[Array, Array]:
-    """θ3 (num,) evenly over the limits (rad) and the tip's model images h*(f_tip(θ3), C) (num, 2), px."""
+def trace(C: ArrayLike, pivot: ArrayLike, length: float, limits: ArrayLike, num: int = 101) -> tuple[Array, Array]:
+    """θ3 (num,) evenly over the limits (rad) and the tip's model images h*(tip(θ3), C) (num, 2), px."""
     lo, hi = _limits(limits)
     theta3 = np.linspace(lo, hi, num)
-    return theta3, project(C, f_tip(theta3))
+    return theta3, project(C, tip_point(theta3, pivot, length))
 
 
-def _images(Cs: Array, f_tip: TipFunction, theta3: Array) -> Array:
-    """Model images (..., J, 2) of the tip at θ3 (...) in the J cameras Cs (J, 6)."""
-    return project(Cs, np.asarray(f_tip(theta3), dtype=float)[..., None, :])
+@kernel
+def trace_coefficients(Cs: Array, pivot: Array, length: float) -> Array:
+    """(J, 3, 2): per camera the rows a, b, e of its tip image h(θ3) = a + b cos θ3 + e sin θ3 (px)."""
+    out = np.empty((Cs.shape[0], 3, 2))
+    for j in range(Cs.shape[0]):
+        A = srt(Cs[j])
+        for i in range(2):
+            out[j, 0, i] = A[i, 0] * pivot[0] + A[i, 1] * pivot[1] + A[i, 2] * pivot[2] + Cs[j, 4 + i]
+            out[j, 1, i] = A[i, 0] * length
+            out[j, 2, i] = A[i, 2] * length
+    return out
 
 
-def _local(Cs: Array, f_tip: TipFunction, theta3: Array) -> tuple[Array, Array, Array]:
-    """Images (..., J, 2) at θ3 (...) and their first and second derivatives along θ3 (central differences)."""
-    steps = FD_STEP * np.array([-1.0, 0.0, 1.0]).reshape((3,) + (1,) * theta3.ndim)
-    h_m, h_0, h_p = _images(Cs, f_tip, theta3 + steps)
-    return h_0, (h_p - h_m) / (2 * FD_STEP), (h_p - 2 * h_0 + h_m) / FD_STEP**2
+@kernel
+def _grid(lo: float, hi: float, g: int) -> float:
+    """Point g of GRID evenly over [lo, hi], the ends exact (as numpy.linspace)."""
+    return hi if g == GRID - 1 else lo + g * ((hi - lo) / (GRID - 1))
 
 
-def _closest(Cs: Array, f_tip: TipFunction, limits: tuple[float, float], x: Array) -> tuple[Array, Array, Array]:
-    """θ3 (...) in the limits minimising φ = Σ_j |h*(f_tip(θ3), C_j) − x_j|² for targets x (..., J, 2).
+@kernel
+def closest(T: Array, lo: float, hi: float, x: Array) -> tuple[float, Array, Array]:
+    """θ3 in [lo, hi] minimising φ = Σ_j |h_j(θ3) − x_j|² for targets x (J, 2), traces T (J, 3, 2).
 
-    Returns θ3, the images at θ3 (..., J, 2) and their derivative along θ3
-    (..., J, 2). Newton steps on ½φ' = Σ (h − x)·h' are kept inside a bracket
-    [left, right] that starts at the grid neighbours of the best grid point and
-    shrinks with the sign of φ'; a step that leaves it (or meets φ'' ≤ 0)
-    is replaced by bisection, so a minimum at a limit is approached safely.
+    Returns θ3, the images there (J, 2) and their derivative along θ3 (J, 2). Newton steps on
+    ½φ' = Σ (h − x)·h' are kept inside a bracket [left, right] that starts at the grid neighbours of the
+    best grid point and shrinks with the sign of φ'; a step that leaves it (or meets φ'' ≤ 0) is
+    replaced by bisection, so a minimum at a limit is approached safely.
     """
-    lo, hi = limits
-    grid = np.linspace(lo, hi, GRID)
-    h_grid = _images(Cs, f_tip, grid)  # (GRID, J, 2)
-    m = np.argmin(np.sum((x[..., None, :, :] - h_grid) ** 2, axis=(-1, -2)), axis=-1)
-    theta = grid[m]
-    left, right = grid[np.maximum(m - 1, 0)], grid[np.minimum(m + 1, GRID - 1)]
+    J = T.shape[0]
+    best, m = math.inf, 0
+    for g in range(GRID):
+        th = _grid(lo, hi, g)
+        co, si = math.cos(th), math.sin(th)
+        phi = 0.0
+        for j in range(J):
+            for i in range(2):
+                r = T[j, 0, i] + T[j, 1, i] * co + T[j, 2, i] * si - x[j, i]
+                phi += r * r
+        if phi < best:
+            best, m = phi, g
+    theta = _grid(lo, hi, m)
+    left = _grid(lo, hi, max(m - 1, 0))
+    right = _grid(lo, hi, min(m + 1, GRID - 1))
     for _ in range(NEWTON_MAX):
-        h, d1, d2 = _local(Cs, f_tip, theta)
-        r = h - x
-        g = np.sum(r * d1, axis=(-1, -2))
-        gp = np.sum(d1 * d1 + r * d2, axis=(-1, -2))
-        right = np.where(g > 0, theta, right)
-        left = np.where(g < 0, theta, left)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            newton = theta - g / gp
-        inside = (gp > 0) & (newton > left) & (newton < right)
-        new = np.where(g == 0, theta, np.where(inside, newton, 0.5 * (left + right)))
-        step = np.max(np.abs(new - theta), initial=0.0)
+        co, si = math.cos(theta), math.sin(theta)
+        g1 = gp = 0.0
+        for j in range(J):
+            for i in range(2):
+                r = T[j, 0, i] + T[j, 1, i] * co + T[j, 2, i] * si - x[j, i]
+                d1 = -T[j, 1, i] * si + T[j, 2, i] * co
+                d2 = -T[j, 1, i] * co - T[j, 2, i] * si
+                g1 += r * d1
+                gp += d1 * d1 + r * d2
+        if g1 > 0:
+            right = theta
+        elif g1 < 0:
+            left = theta
+        if g1 == 0:
+            new = theta
+        else:
+            newton = theta - g1 / gp
+            new = newton if gp > 0 and left < newton < right else 0.5 * (left + right)
+        step = abs(new - theta)
         theta = new
         if step <= THETA_TOL:
             break
-    h, d1, _ = _local(Cs, f_tip, theta)
-    return theta, h, d1
+    co, si = math.cos(theta), math.sin(theta)
+    h = np.empty((J, 2))
+    d = np.empty((J, 2))
+    for j in range(J):
+        for i in range(2):
+            h[j, i] = T[j, 0, i] + T[j, 1, i] * co + T[j, 2, i] * si
+            d[j, i] = -T[j, 1, i] * si + T[j, 2, i] * co
+    return theta, h, d
 
 
-def distance_to_trace(C: ArrayLike, f_tip: TipFunction, limits: ArrayLike, x: ArrayLike) -> tuple[Array, Array]:
+@kernel
+def signed_distance(T: Array, lo: float, hi: float, x: Array) -> tuple[float, float]:
+    """δ (px) and its θ3 for one camera's trace T (1, 3, 2) and image point x (2,): ``distance_to_trace``."""
+    theta, h, t = closest(T, lo, hi, x.reshape(1, 2))
+    o0, o1 = x[0] - h[0, 0], x[1] - h[0, 1]
+    cross = t[0, 0] * o1 - t[0, 1] * o0
+    return (-1.0 if cross < 0 else 1.0) * math.hypot(o0, o1), theta
+
+
+@kernel
+def _distances(T: Array, lo: float, hi: float, x: Array) -> tuple[Array, Array]:
+    delta, theta = np.empty(x.shape[0]), np.empty(x.shape[0])
+    for n in range(x.shape[0]):
+        delta[n], theta[n] = signed_distance(T, lo, hi, x[n])
+    return delta, theta
+
+
+@kernel
+def _joints(T: Array, lo: float, hi: float, x: Array) -> Array:
+    out = np.empty(x.shape[0])
+    for n in range(x.shape[0]):
+        out[n] = closest(T, lo, hi, x[n])[0]
+    return out
+
+
+def distance_to_trace(C: ArrayLike, pivot: ArrayLike, length: float, limits: ArrayLike,
+                      x: ArrayLike) -> tuple[Array, Array]:
     """Signed shortest distance δ (...) in px from image points x (..., 2) to the tip's trace, and its θ3 (...).
 
     The closest point is sought over the joint limits (rad) only; beyond an
@@ -111,23 +170,25 @@ def distance_to_trace(C: ArrayLike, f_tip: TipFunction, limits: ArrayLike, x: Ar
     t × (x − h) = t_x (x − h)_y − t_y (x − h)_x of the tangent t and the offset
     is positive; δ = +|x − h| when that product is zero.
     """
-    C = np.asarray(C, dtype=float)
+    T = trace_coefficients(np.asarray(C, dtype=float).reshape(1, 6), np.asarray(pivot, dtype=float), float(length))
     x = np.asarray(x, dtype=float)
-    theta, h, t = _closest(C[None, :], f_tip, _limits(limits), x[..., None, :])
-    off = x - h[..., 0, :]
-    cross = t[..., 0, 0] * off[..., 1] - t[..., 0, 1] * off[..., 0]
-    return np.where(cross < 0, -1.0, 1.0) * np.hypot(off[..., 0], off[..., 1]), theta
+    delta, theta = _distances(T, *_limits(limits), np.ascontiguousarray(x.reshape(-1, 2)))
+    return delta.reshape(x.shape[:-1]), theta.reshape(x.shape[:-1])
 
 
-def solve_joint(Cs: ArrayLike, f_tip: TipFunction, limits: ArrayLike, x_targets: ArrayLike) -> Array:
+def solve_joint(Cs: ArrayLike, pivot: ArrayLike, length: float, limits: ArrayLike, x_targets: ArrayLike) -> Array:
     """θ3 (...) in the limits (rad) that best puts the tip on the targets' images in all cameras.
 
     Cs (J, 6): one C per camera; x_targets (..., J, 2): the target's image
     in each camera, px. Least squares over cameras: minimises
-    Σ_j |h*(f_tip(θ3), C_j) − x_j|² (paper §3, CSM terminal condition).
+    Σ_j |h*(tip(θ3), C_j) − x_j|² (paper §3, CSM terminal condition).
     """
-    Cs = np.atleast_2d(np.asarray(Cs, dtype=float))
-    return _closest(Cs, f_tip, _limits(limits), np.asarray(x_targets, dtype=float))[0]
+    Cs = np.ascontiguousarray(np.atleast_2d(np.asarray(Cs, dtype=float)))
+    T = trace_coefficients(Cs, np.asarray(pivot, dtype=float), float(length))
+    x = np.asarray(x_targets, dtype=float)
+    J = len(Cs)
+    out = _joints(T, *_limits(limits), np.ascontiguousarray(x.reshape(-1, J, 2)))
+    return out.reshape(x.shape[:-2]) if x.ndim > 2 else out[0]
 
 
 def locate(Cs: ArrayLike, x: ArrayLike) -> Array:

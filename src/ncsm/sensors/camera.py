@@ -13,10 +13,14 @@ Projection of a cart-frame point p_K:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from ncsm.jit import kernel
 
 Array = NDArray[np.float64]
 
@@ -52,6 +56,55 @@ def to_camera_frame(cam: CameraModel, p_K: ArrayLike) -> Array:
     return (np.asarray(p_K, dtype=float) - cam.p_KO) @ cam.R_KC
 
 
+class CameraArrays(NamedTuple):
+    """Several cameras' ``CameraModel`` fields stacked, for the compiled kernels (J cameras)."""
+
+    R_KC: Array  # (J, 3, 3)
+    p_KO: Array  # (J, 3)
+    focal_px: Array  # (J,)
+    principal_px: Array  # (J, 2)
+    resolution: Array  # (J, 2) width, height
+    distortion: Array  # (J, 2) k1, k2
+
+
+def camera_arrays(cams: Sequence[CameraModel]) -> CameraArrays:
+    """The cameras as stacked arrays (fresh copies)."""
+    return CameraArrays(
+        R_KC=np.stack([np.asarray(c.R_KC, dtype=float) for c in cams]),
+        p_KO=np.stack([np.asarray(c.p_KO, dtype=float) for c in cams]),
+        focal_px=np.array([c.focal_px for c in cams], dtype=float),
+        principal_px=np.stack([np.asarray(c.principal_px, dtype=float) for c in cams]),
+        resolution=np.array([c.resolution for c in cams], dtype=float),
+        distortion=np.array([c.distortion for c in cams], dtype=float),
+    )
+
+
+@kernel
+def project_points(cams: CameraArrays, j: int, P: Array) -> tuple[Array, NDArray[np.bool_]]:
+    """Camera j's pixel coordinates (n, 2) of cart-frame points P (n, 3) and whether each is detected
+    (``project``)."""
+    R, p, f = cams.R_KC[j], cams.p_KO[j], cams.focal_px[j]
+    k1, k2 = cams.distortion[j, 0], cams.distortion[j, 1]
+    W, H = cams.resolution[j, 0], cams.resolution[j, 1]
+    uv = np.empty((P.shape[0], 2))
+    seen = np.zeros(P.shape[0], dtype=np.bool_)
+    for n in range(P.shape[0]):
+        d0, d1, d2 = P[n, 0] - p[0], P[n, 1] - p[1], P[n, 2] - p[2]
+        X = R[0, 0] * d0 + R[1, 0] * d1 + R[2, 0] * d2
+        Y = R[0, 1] * d0 + R[1, 1] * d1 + R[2, 1] * d2
+        Z = R[0, 2] * d0 + R[1, 2] * d1 + R[2, 2] * d2
+        if not Z > MIN_DEPTH:
+            uv[n, 0] = uv[n, 1] = np.nan
+            continue
+        xn, yn = X / Z, Y / Z
+        rho2 = xn * xn + yn * yn
+        dist = 1.0 + k1 * rho2 + k2 * rho2 * rho2
+        uv[n, 0] = cams.principal_px[j, 0] + f * dist * xn
+        uv[n, 1] = cams.principal_px[j, 1] + f * dist * yn
+        seen[n] = -0.5 <= uv[n, 0] <= W - 0.5 and -0.5 <= uv[n, 1] <= H - 0.5
+    return uv, seen
+
+
 def project(cam: CameraModel, p_K: ArrayLike) -> tuple[Array, NDArray[np.bool_]]:
     """Pixel coordinates (..., 2) of cart-frame points and whether each is detected.
 
@@ -60,20 +113,9 @@ def project(cam: CameraModel, p_K: ArrayLike) -> tuple[Array, NDArray[np.bool_]]
     coordinates). Coordinates of undetected points are still returned (NaN
     behind the camera) so callers can plot or debug them.
     """
-    p_C = to_camera_frame(cam, p_K)
-    Z = p_C[..., 2]
-    in_front = Z > MIN_DEPTH
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xn = np.where(in_front, p_C[..., 0] / Z, np.nan)
-        yn = np.where(in_front, p_C[..., 1] / Z, np.nan)
-    k1, k2 = cam.distortion
-    rho2 = xn * xn + yn * yn
-    d = 1.0 + k1 * rho2 + k2 * rho2 * rho2
-    uv = cam.principal_px + cam.focal_px * np.stack([d * xn, d * yn], axis=-1)
-    W, H = cam.resolution
-    with np.errstate(invalid="ignore"):
-        inside = (uv[..., 0] >= -0.5) & (uv[..., 0] <= W - 0.5) & (uv[..., 1] >= -0.5) & (uv[..., 1] <= H - 0.5)
-    return uv, in_front & inside
+    P = np.asarray(p_K, dtype=float)
+    uv, seen = project_points(camera_arrays([cam]), 0, np.ascontiguousarray(P.reshape(-1, 3)))
+    return uv.reshape(*P.shape[:-1], 2), seen.reshape(P.shape[:-1])
 
 
 def undistort_normalized(cam: CameraModel, uv: ArrayLike, tol: float = 1e-14, max_iterations: int = 500) -> Array:

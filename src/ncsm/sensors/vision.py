@@ -19,10 +19,11 @@ from typing import Protocol
 
 import numpy as np
 
-from ncsm.geometry import rot_z, world_to_cart
-from ncsm.kinematics import arm_points
+from ncsm.geometry import world_to_cart_point
+from ncsm.jit import kernel
+from ncsm.kinematics import link_points
 from ncsm.scenario import Arm, Camera, Target, Vision
-from ncsm.sensors.camera import CameraModel, project
+from ncsm.sensors.camera import CameraArrays, CameraModel, camera_arrays, project_points
 
 
 @dataclass(frozen=True)
@@ -61,30 +62,59 @@ class Imager(Protocol):
         ...
 
 
+@kernel
+def _corrupt(uv: np.ndarray, seen: np.ndarray, noise: np.ndarray, draw: np.ndarray, sigma: float,
+             dropout: float) -> np.ndarray:
+    """uv + σ·noise where seen and not dropped (draw < dropout), NaN elsewhere; shapes (J, n, 2), (J, n)."""
+    out = np.empty_like(uv)
+    for j in range(uv.shape[0]):
+        for n in range(uv.shape[1]):
+            keep = seen[j, n] and not draw[j, n] < dropout
+            for i in range(2):
+                out[j, n, i] = uv[j, n, i] + sigma * noise[j, n, i] if keep else np.nan
+    return out
+
+
+@kernel
+def _image(cams: CameraArrays, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Noise-free pixel coordinates (J, n, 2) and detection mask (J, n) of points P (n, 3) in K."""
+    J = cams.focal_px.shape[0]
+    uv = np.empty((J, P.shape[0], 2))
+    seen = np.empty((J, P.shape[0]), dtype=np.bool_)
+    for j in range(J):
+        uv[j], seen[j] = project_points(cams, j, P)
+    return uv, seen
+
+
 class IdealImager:
     """Exact pinhole projection of the true points + Gaussian centroid noise + dropout."""
 
     def __init__(self, cameras: tuple[Camera, ...], vision: Vision, rng: np.random.Generator) -> None:
-        self._cams = tuple(CameraModel.from_config(c) for c in cameras)
+        self._cams = camera_arrays([CameraModel.from_config(c) for c in cameras])
         self._noise = vision.noise_px
         self._dropout = vision.dropout
         self._rng = rng
 
     def image(self, p_K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Noise-free pixel coordinates (n_cameras, ..., 2) and detection mask of cart-frame points."""
-        uvs, vis = zip(*(project(cam, p_K) for cam in self._cams), strict=True)
-        return np.stack(uvs), np.stack(vis)
+        P = np.asarray(p_K, dtype=float)
+        uv, seen = _image(self._cams, np.ascontiguousarray(P.reshape(-1, 3)))
+        J = uv.shape[0]
+        return uv.reshape(J, *P.shape[:-1], 2), seen.reshape(J, *P.shape[:-1])
 
     def measure(self, cues_K: np.ndarray, B_K: np.ndarray, normal_K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        cues_uv, cues_vis = self.image(cues_K)
-        target_uv, target_vis = self.image(B_K)
-        return self._corrupt(cues_uv, cues_vis), self._corrupt(target_uv, target_vis)
-
-    def _corrupt(self, uv: np.ndarray, visible: np.ndarray) -> np.ndarray:
-        # Fixed draw order (noise then dropout, always the full array) keeps runs reproducible.
-        noisy = uv + self._rng.normal(0.0, self._noise, size=uv.shape)
-        missed = self._rng.random(size=visible.shape) < self._dropout
-        return np.where((visible & ~missed)[..., None], noisy, np.nan)
+        P = np.empty((len(cues_K) + 1, 3))
+        P[:-1], P[-1] = cues_K, B_K
+        uv, seen = _image(self._cams, P)
+        # Fixed draw order (cue noise, cue dropout, target noise, target dropout; whole arrays) keeps runs
+        # reproducible.
+        J, M = uv.shape[0], len(cues_K)
+        rng = self._rng
+        cues = _corrupt(uv[:, :M], seen[:, :M], rng.standard_normal((J, M, 2)), rng.random((J, M)), self._noise,
+                        self._dropout)
+        target = _corrupt(uv[:, M:], seen[:, M:], rng.standard_normal((J, 1, 2)), rng.random((J, 1)), self._noise,
+                          self._dropout)
+        return cues, target[:, 0]
 
 
 class VisionSensor:
@@ -119,9 +149,10 @@ class VisionSensor:
     def capture(self, step: int, pose: np.ndarray, wheel_angles: np.ndarray, theta3: float) -> None:
         """Take the frame of physics step ``step`` from the true state and queue it."""
         t = step * self._dt
-        cues_K = arm_points(theta3, self._pivot, self._cues_L)
-        B_K = world_to_cart(pose, self._target_W)
-        normal_K = rot_z(-pose[2]) @ self._normal_W
+        cues_K = link_points(float(theta3), self._pivot, self._cues_L)
+        x, y, phi = pose
+        B_K = world_to_cart_point(x, y, phi, self._target_W)
+        normal_K = world_to_cart_point(0.0, 0.0, phi, self._normal_W)
         cues_uv, target_uv = self._imager.measure(cues_K, B_K, normal_K)
         enc = Encoders(t=t, wheel_angles=np.array(wheel_angles, dtype=float), theta3=float(theta3))
         sample = VisualSample(
