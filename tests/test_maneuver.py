@@ -17,14 +17,14 @@ from ncsm.control.base_geometry import arc_to_target, image_jacobian
 from ncsm.control.base_strategies import saturate
 from ncsm.control.camera_models import CameraSpaceEstimator
 from ncsm.control.maneuver import CSMManeuver
-from ncsm.control.trajectory import Quintic
+from ncsm.trajectory import Quintic
 from ncsm.csm import distance_to_trace
 from ncsm.geometry import world_to_cart
 from ncsm.kinematics import advance_pose, arm_points, body_rates, tip_point, wheel_rates
 from ncsm.plant.builtin import BuiltinPlant
 from ncsm.record import result_record
 from ncsm.scenario import Model, Scenario
-from ncsm.sensors.camera import CameraModel, camera_arrays, project
+from ncsm.sensors.camera import CameraModel, camera_table, project
 from ncsm.sensors.vision import Encoders, VisualSample
 from ncsm.sim import simulate
 
@@ -51,7 +51,7 @@ def test_arc_puts_target_straight_ahead_at_reach(x, y, reach):
 def test_image_jacobian_matches_finite_differences():
     B_W = np.array([2.0, 0.3, 0.45])
     for d_theta in (np.array([1e-4, 1e-4]), np.array([1e-4, -1e-4]), np.array([0.0, 2e-4])):
-        J = image_jacobian(camera_arrays(CAMS), B_W, R, B_TRACK)  # cart at the origin: K = W
+        J = image_jacobian(camera_table(CAMS), B_W, R, B_TRACK)  # cart at the origin: K = W
         moved = world_to_cart(advance_pose(np.zeros(3), d_theta, R, B_TRACK), B_W)
         fd = np.concatenate([project(c, moved)[0] - project(c, B_W)[0] for c in CAMS])
         np.testing.assert_allclose(J @ d_theta, fd, rtol=2e-3, atol=1e-6)
@@ -123,7 +123,7 @@ def test_model_trace_delta_zero_when_b_is_the_tip():
     tip = tip_point(theta_t, sc.arm.pivot, sc.arm.length)
     for c, cam in enumerate(CAMS):
         x = project(cam, tip)[0] - cam.principal_px
-        delta, th = distance_to_trace(est.fits[c].C, belief.arm.pivot, belief.arm.length, est.limits, x)
+        delta, th = distance_to_trace(est.C[c], belief.arm.pivot, belief.arm.length, est.limits, x)
         assert abs(delta) < 1e-3 and th == pytest.approx(theta_t, abs=1e-5)
     assert est.solve_joint(np.stack([project(c, tip)[0] for c in CAMS])) == pytest.approx(theta_t, abs=1e-6)
 

@@ -1,10 +1,14 @@
 """The compiler for ncsm's numerical kernels: Numba ``njit`` with an on-disk cache.
 
-Every kernel is compiled once per machine and cached beside its module (``__pycache__``, or
-``NUMBA_CACHE_DIR``); later processes, sweep workers included, load it from there. The options are
-fixed here so that every kernel compiles the same way:
+Every kernel is compiled once per machine and source version and cached on disk; later processes,
+sweep workers included, load it from there. The options are fixed here so that every kernel compiles
+the same way:
 
-- ``cache=True``: compile once, not in every process;
+- ``cache=True``, in a directory of its own for each version of ncsm's source (a digest of the
+  package's files, Numba's and Python's versions): an edited or upgraded ncsm never meets kernels
+  compiled from other code. The directory is ``$NCSM_CACHE_DIR``, else
+  ``$XDG_CACHE_HOME/ncsm`` (``~/.cache/ncsm``), then ``numba-<digest>``; it may be deleted at any time
+  (the next run compiles again, ≈ 1–2 min);
 - ``error_model="numpy"``: a division by zero gives inf/NaN as in NumPy instead of raising, and
   the kernels carry no per-division checks;
 - no ``fastmath``: IEEE semantics, so the same inputs give the same bits on one machine
@@ -15,12 +19,35 @@ fixed here so that every kernel compiles the same way:
 
 from __future__ import annotations
 
+import hashlib
+import os
+import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import TypeVar
 
 import numba
 
 F = TypeVar("F", bound=Callable)
+
+
+def _source_digest() -> str:
+    """A digest of ncsm's source files and the compiler's versions."""
+    h = hashlib.sha256(f"{numba.__version__} {sys.version}".encode())
+    root = Path(__file__).parent
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cache_dir() -> Path:
+    """Where this version of ncsm keeps its compiled kernels."""
+    base = os.environ.get("NCSM_CACHE_DIR") or Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "ncsm"
+    return Path(base) / f"numba-{_source_digest()}"
+
+
+numba.config.CACHE_DIR = str(cache_dir())  # read when each kernel below is decorated
 
 
 def kernel(fn: F) -> F:

@@ -30,10 +30,9 @@ from ncsm.control import make_controller
 from ncsm.control.interface import Command, Controller
 from ncsm.errors import EstimationError, NcsmError
 from ncsm.plant import Plant, make_plant
+from ncsm.plant.interface import DIVERGED_M, OBS_POSE, OBS_SIZE, OBS_THETA3, OBS_VOLTAGES, OBS_WHEEL_ANGLES, OBS_WHEEL_RATES
 from ncsm.scenario import Scenario
 from ncsm.sensors.vision import Encoders, IdealImager, Imager, VisionSensor, VisualSample
-
-DIVERGED_M = 1e6  # m: a pose this far out (or non-finite) means the plant's integration has blown up
 
 
 class PlantDivergedError(NcsmError, ArithmeticError):
@@ -103,27 +102,38 @@ class _TickRecorder:
     """The state at every control tick, in arrays that grow by doubling (no preallocation by duration)."""
 
     def __init__(self) -> None:
-        # Columns: t, pose (3), wheel rates (2), wheel-rate command (2), θ3, θ3_r, voltages (3).
-        self._rows = np.empty((1024, 13))
+        # Columns: t, the plant's observation (OBS_* layout), wheel-rate command (2), θ3_r.
+        self._rows = np.empty((1024, 4 + OBS_SIZE))
         self.n = 0
 
-    def add(self, t: float, plant: Plant, cmd: Command) -> None:
+    def add(self, t: float, obs: np.ndarray, wheel_rates: tuple[float, float], theta3_ref: float) -> None:
         if self.n == len(self._rows):
             self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
         row = self._rows[self.n]
         row[0] = t
-        row[1:4] = plant.pose
-        row[4:6] = plant.wheel_rates
-        row[6:8] = cmd.wheel_rates
-        row[8] = plant.theta3
-        row[9] = cmd.theta3_ref + cmd.theta3_rate_ref * (t - cmd.t)
-        row[10:13] = plant.voltages
+        row[1:1 + OBS_SIZE] = obs
+        row[1 + OBS_SIZE], row[2 + OBS_SIZE] = wheel_rates
+        row[3 + OBS_SIZE] = theta3_ref
         self.n += 1
+
+    def add_rows(self, t: np.ndarray, obs: np.ndarray, wheel_rates: tuple[float, float], theta3_ref: np.ndarray) -> None:
+        """Several ticks at once: times (k,), observations (k, OBS_SIZE), one command, θ3_r (k,)."""
+        k = len(t)
+        while self.n + k > len(self._rows):
+            self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
+        rows = self._rows[self.n:self.n + k]
+        rows[:, 0] = t
+        rows[:, 1:1 + OBS_SIZE] = obs
+        rows[:, 1 + OBS_SIZE:3 + OBS_SIZE] = wheel_rates
+        rows[:, 3 + OBS_SIZE] = theta3_ref
+        self.n += k
 
     def columns(self) -> dict[str, np.ndarray]:
         r = self._rows[: self.n]
-        return {"t": r[:, 0], "pose": r[:, 1:4], "wheel_rates": r[:, 4:6], "wheel_rate_cmd": r[:, 6:8],
-                "theta3": r[:, 8], "theta3_ref": r[:, 9], "voltages": r[:, 10:13]}
+        obs = r[:, 1:1 + OBS_SIZE]
+        return {"t": r[:, 0], "pose": obs[:, OBS_POSE], "wheel_rates": obs[:, OBS_WHEEL_RATES],
+                "wheel_rate_cmd": r[:, 1 + OBS_SIZE:3 + OBS_SIZE], "theta3": obs[:, OBS_THETA3],
+                "theta3_ref": r[:, 3 + OBS_SIZE], "voltages": obs[:, OBS_VOLTAGES]}
 
 
 ControllerInput = tuple[float, Encoders, list[VisualSample]]
@@ -152,9 +162,12 @@ class Simulation:
         self._processed = False  # whether the events of ``step`` have been handled
         self._tick = False
         self.cmd: Command | None = None
+        self._ref = (0.0, 0.0, 0.0)  # the arm reference in force: θ3_ref (rad), θ̇3_ref (rad/s), its time (s)
         self.samples: list[VisualSample] = []
         self.phases: list[tuple[float, str]] = []
         self._recorder = _TickRecorder()
+        self._tick_rows = np.empty((64, OBS_SIZE + 2))  # the plant's observations at held ticks, per window
+        self._obs = self.plant.observe()
 
     @property
     def t(self) -> float:
@@ -169,41 +182,72 @@ class Simulation:
     def next_call(self) -> ControllerInput | None:
         """Advance the plant to the next controller call and return (t, encoders, newly delivered samples);
         None once the time limit has been handled. Raises PlantDivergedError if the physics blew up."""
+        vision, ce = self.vision, self._control_every
         while True:
             if self._processed:
                 if self.step >= self.n_steps:
                     return None
-                ce = self._control_every
-                target = min((self.step // ce + 1) * ce, self.vision.next_event_step(), self.n_steps)
-                cmd = self.cmd
-                assert cmd is not None
-                self.plant.advance(target - self.step, cmd.wheel_rates, cmd.theta3_ref, cmd.theta3_rate_ref, cmd.t)
-                self.step = target
-                self._check_finite()
+                self._advance_window()
             self._processed = True
-            t = self.t
-            if self.vision.capture_due(self.step):
-                self.vision.capture(self.step, self.plant.pose, self.plant.wheel_angles, self.plant.theta3)
+            t = self.step * self.dt
+            obs = self._obs = self.plant.observe()
+            if vision.next_capture_step == self.step:
+                vision.capture(self.step, obs[OBS_POSE], obs[OBS_WHEEL_ANGLES], obs[OBS_THETA3])
                 if self._on_frame is not None:
                     self._on_frame(t, self.imager)
-            delivered = self.vision.deliver(self.step)
-            self._tick = self.step % self._control_every == 0
-            if self._tick or delivered or self.cmd is None:
+            delivered = vision.deliver(self.step)
+            self._tick = self.step % ce == 0
+            cmd = self.cmd
+            if cmd is not None and not delivered and t < cmd.hold_until:  # the controller's promise (Command)
+                if self._tick:
+                    if cmd.plan is not None:  # the reference the controller would send: its plan at this tick
+                        q, v, _ = cmd.plan.evaluate(t)
+                        self._ref = (q, v, t)
+                    q, v, t_ref = self._ref
+                    self._recorder.add(t, obs, cmd.wheel_rates, q + v * (t - t_ref))
+                continue
+            if self._tick or delivered or cmd is None:
                 self.samples.extend(delivered)
-                return t, Encoders(t=t, wheel_angles=self.plant.wheel_angles, theta3=self.plant.theta3), delivered
+                return t, Encoders(t=t, wheel_angles=obs[OBS_WHEEL_ANGLES], theta3=float(obs[OBS_THETA3])), delivered
+
+    def _advance_window(self) -> None:
+        """Advance the plant to the next step with an event: the next control tick, frame, delivery or the time
+        limit; while the command holds, its ticks are run inside the plant (``Plant.advance``) up to the end
+        of the hold."""
+        step, ce, dt, cmd = self.step, self._control_every, self.dt, self.cmd
+        assert cmd is not None
+        end = (step // ce + 1) * ce  # the next tick
+        holding = step * dt < cmd.hold_until
+        if holding:  # the first tick at or after the hold's end
+            end = self.n_steps if math.isinf(cmd.hold_until) else max(end, ce * math.ceil(cmd.hold_until / (ce * dt)))
+            while end - ce > step and (end - ce) * dt >= cmd.hold_until:
+                end -= ce
+            while end < self.n_steps and end * dt < cmd.hold_until:
+                end += ce
+        target = min(end, self.vision.next_event_step, self.n_steps)
+        n_ticks = (target - 1) // ce - step // ce if holding else 0  # ticks strictly inside the window
+        if len(self._tick_rows) < n_ticks:
+            self._tick_rows = np.empty((2 * n_ticks, OBS_SIZE + 2))
+        rows = self._tick_rows[:n_ticks]
+        self.step = target
+        if not self.plant.advance(target - step, cmd.wheel_rates, *self._ref, plan=cmd.plan if holding else None,
+                                  every=ce if holding else 0, ticks=rows):
+            raise PlantDivergedError(f"plant diverged before t = {self.t:.3f} s: its state is non-finite or beyond "
+                                     f"{DIVERGED_M:g} m")
+        if n_ticks:
+            t_ticks = (np.arange(n_ticks) + (step // ce + 1)) * (ce * dt)
+            self._recorder.add_rows(t_ticks, rows[:, :OBS_SIZE], cmd.wheel_rates, rows[:, OBS_SIZE])
+            if cmd.plan is not None:
+                self._ref = (float(rows[-1, OBS_SIZE]), float(rows[-1, OBS_SIZE + 1]), float(t_ticks[-1]))
 
     def apply(self, cmd: Command) -> None:
         """The controller's answer to the last ``next_call``: held until the next call."""
         self.cmd = cmd
+        self._ref = (cmd.theta3_ref, cmd.theta3_rate_ref, cmd.t)  # θ3_r(t) = θ3_ref + θ̇3_ref (t − t_ref)
         if not self.phases or self.phases[-1][1] != cmd.phase:
             self.phases.append((self.t, cmd.phase))
         if self._tick:
-            self._recorder.add(self.t, self.plant, cmd)
-
-    def _check_finite(self) -> None:
-        pose = self.plant.pose
-        if not (np.all(np.isfinite(pose)) and math.isfinite(self.plant.theta3) and np.all(np.abs(pose) < DIVERGED_M)):
-            raise PlantDivergedError(f"plant diverged at t = {self.t:.3f} s: its state is non-finite or beyond {DIVERGED_M:g} m")
+            self._recorder.add(self.t, self._obs, cmd.wheel_rates, cmd.theta3_ref)
 
     def result(self, belief: Belief, status: str, message: str, diagnostics: dict) -> SimResult:
         """The immutable result of the run so far."""

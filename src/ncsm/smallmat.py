@@ -125,14 +125,46 @@ def cholesky_solve(U: Array, b: Array) -> Array:
 
 @kernel
 def lstsq(A: Array, b: Array) -> Array:
-    """Least-squares x minimising |A x − b| for a tall A (m, n) of full column rank by the normal
-    equations; a rank-deficient A (or one that is nearly so) goes to LAPACK's minimum-norm solver."""
-    U, ok = cholesky_upper(gram(A))
-    if ok:
-        d_min, d_max = math.inf, 0.0
-        for i in range(U.shape[0]):
-            d_min, d_max = min(d_min, U[i, i]), max(d_max, U[i, i])
-        if d_min > 1e-7 * d_max:  # condition of AᵀA below ~1e14
-            return cholesky_solve(U, tmatvec(A, b))
-    return np.linalg.lstsq(A, b)[0]
+    """Minimum-norm least-squares x minimising |A x − b| for A (m, n ≤ 2), as ``numpy.linalg.lstsq`` with its
+    default cut-off (singular values below ε·max(m, n)·σ_max dropped). The SVD by one Jacobi rotation of
+    A's two columns (a LAPACK call costs more than the solve at these sizes): the rotated columns are
+    orthogonal, their norms the singular values, computed from A itself and so as accurate as LAPACK's."""
+    m, n = A.shape
+    eps = 2.220446049250313e-16 * max(m, n)
+    if n == 1:
+        s2 = dot(A[:, 0], A[:, 0])
+        return np.array([dot(A[:, 0], b) / s2]) if s2 > 0 else np.zeros(1)
+    alpha, beta, gamma = dot(A[:, 0], A[:, 0]), dot(A[:, 1], A[:, 1]), dot(A[:, 0], A[:, 1])
+    theta = 0.5 * math.atan2(2.0 * gamma, alpha - beta)  # makes the rotated columns orthogonal
+    c, s = math.cos(theta), math.sin(theta)
+    u1, u2 = c * A[:, 0] + s * A[:, 1], -s * A[:, 0] + c * A[:, 1]
+    s1, s2 = norm(u1), norm(u2)
+    top = max(s1, s2)
+    x = np.zeros(2)
+    if not top > 0:
+        return x
+    if s1 > eps * top:
+        k = dot(u1, b) / (s1 * s1)
+        x[0] += k * c
+        x[1] += k * s
+    if s2 > eps * top:
+        k = dot(u2, b) / (s2 * s2)
+        x[0] -= k * s
+        x[1] += k * c
+    return x
 
+
+@kernel
+def solve_normal(A: Array, b: Array, rcond: float) -> tuple[bool, Array]:
+    """Least-squares x of a tall A (m, n) of full column rank by the normal equations (Cholesky); False
+    when A is rank-deficient or nearly so (a Cholesky pivot below rcond times the largest: about the
+    ratio of A's smallest to largest singular value)."""
+    U, ok = cholesky_upper(gram(A))
+    if not ok:
+        return False, np.zeros(A.shape[1])
+    d_min, d_max = math.inf, 0.0
+    for i in range(U.shape[0]):
+        d_min, d_max = min(d_min, U[i, i]), max(d_max, U[i, i])
+    if not d_min > rcond * d_max:
+        return False, np.zeros(A.shape[1])
+    return True, cholesky_solve(U, tmatvec(A, b))

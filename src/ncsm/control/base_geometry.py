@@ -11,8 +11,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ncsm.geometry import world_to_cart_point
 from ncsm.jit import kernel
-from ncsm.sensors.camera import CameraArrays
+from ncsm.kinematics import arc_step
+from ncsm.sensors.camera import CAM_F, CAM_P, CAM_R
 from ncsm.smallmat import matmul
 
 Array = NDArray[np.float64]
@@ -65,10 +67,10 @@ def target_point_rates(p_KB: Array, r: float, b: float) -> Array:
 
 
 @kernel
-def pinhole_jacobian(cams: CameraArrays, j: int, p_K: Array) -> Array:
-    """∂(u, v)/∂p_K (2, 3) of camera j's undistorted pinhole at a cart-frame point."""
-    R, f = cams.R_KC[j], cams.focal_px[j]
-    d = p_K - cams.p_KO[j]
+def pinhole_jacobian(cams: Array, j: int, p_K: Array) -> Array:
+    """∂(u, v)/∂p_K (2, 3) of camera j's (a ``camera_table`` row) undistorted pinhole at a cart-frame point."""
+    R, f = cams[j, CAM_R:CAM_R + 9].reshape(3, 3), cams[j, CAM_F]
+    d = p_K - cams[j, CAM_P:CAM_P + 3]
     X = R[0, 0] * d[0] + R[1, 0] * d[1] + R[2, 0] * d[2]
     Y = R[0, 1] * d[0] + R[1, 1] * d[1] + R[2, 1] * d[2]
     Z = R[0, 2] * d[0] + R[1, 2] * d[1] + R[2, 2] * d[2]
@@ -80,15 +82,29 @@ def pinhole_jacobian(cams: CameraArrays, j: int, p_K: Array) -> Array:
 
 
 @kernel
-def image_jacobian(cams: CameraArrays, p_KB: Array, r: float, b: float) -> Array:
+def image_jacobian(cams: Array, p_KB: Array, r: float, b: float) -> Array:
     """The paper's J (2·n_cameras × 2): rates of B's image coordinates per wheel rate.
 
-    Built from the nominal ("prior calibration") cameras and the nominal r, b at
-    the current estimate of B in K.
+    Built from the nominal ("prior calibration") cameras (a ``camera_table``) and
+    the nominal r, b at the current estimate of B in K.
     """
     rates = target_point_rates(p_KB, r, b)
-    J = cams.focal_px.shape[0]
+    J = cams.shape[0]
     out = np.empty((2 * J, 2))
     for j in range(J):
         out[2 * j:2 * j + 2] = matmul(pinhole_jacobian(cams, j, p_KB), rates)
+    return out
+
+
+@kernel
+def moved_image(cams: Array, b_uv: Array, p_KB: Array, d1: float, d2: float, r: float, b: float) -> Array:
+    """B's images (J, 2) px after the wheels turned by (d1, d2) rad since they were b_uv: first order in the
+    image Jacobian J taken midway between B's position p_KB in K then (m) and now (odometry, nominal r, b)."""
+    dx, dy, dphi = arc_step(0.0, 0.0, 0.0, d1, d2, r, b)
+    p_now = world_to_cart_point(dx, dy, dphi, p_KB)
+    J = image_jacobian(cams, 0.5 * (p_now + p_KB), r, b)
+    out = np.empty_like(b_uv)
+    for j in range(b_uv.shape[0]):
+        for i in range(2):
+            out[j, i] = b_uv[j, i] + J[2 * j + i, 0] * d1 + J[2 * j + i, 1] * d2
     return out

@@ -19,31 +19,25 @@ from typing import Protocol
 import numpy as np
 
 from ncsm.control.base_geometry import arc_to_target
+from ncsm.jit import kernel
 from ncsm.kinematics import wheel_rates
-
-
-@dataclass(frozen=True)
-class TracePoint:
-    """The trace point associated with B's image in one camera.
-
-    closest: the trace point nearest to B's image (px); delta: signed shortest
-    distance (px, Fig. 2's δ); theta3: joint angle of that point (rad);
-    row_point: the trace point on B's image row, or None when the trace does not
-    span that row.
-    """
-
-    closest: np.ndarray
-    delta: float
-    theta3: float
-    row_point: np.ndarray | None
+from ncsm.smallmat import lstsq
 
 
 @dataclass(frozen=True)
 class BaseView:
-    """What a base strategy may use at one instant (all belief, no truth)."""
+    """What a base strategy may use at one instant (all belief, no truth), per camera c along the first axis.
+
+    closest[c]: the tip's trace point nearest to B's image (px); delta[c]: the signed shortest distance
+    (px, Fig. 2's δ); theta3[c]: the joint angle of that point (rad); row_point[c]: the trace point on
+    B's image row (px), NaN where the trace does not span that row.
+    """
 
     b_uv: np.ndarray  # (n_cam, 2) B's image, px
-    traces: tuple[TracePoint, ...]  # per camera
+    closest: np.ndarray  # (n_cam, 2) px
+    delta: np.ndarray  # (n_cam,) px
+    theta3: np.ndarray  # (n_cam,) rad
+    row_point: np.ndarray  # (n_cam, 2) px, NaN where absent
     J: np.ndarray  # (2·n_cam, 2) px per rad of wheel angle
     p_KB: np.ndarray  # (3,) B's estimated position in K, m
     reach: float  # m: x of the tip in K when the arm passes through B's estimated height
@@ -53,16 +47,28 @@ class BaseView:
 
 class BaseStrategy(Protocol):
     name: str
-    uses_rows: bool  # whether the strategy needs TracePoint.row_point
+    uses_rows: bool  # whether the strategy needs BaseView.row_point
 
     def error_px(self, view: BaseView) -> float: ...
 
     def direction(self, view: BaseView) -> np.ndarray: ...
 
 
-def _trace_errors(view: BaseView) -> np.ndarray:
-    """(2·n_cam,) image vectors from the closest trace points to B."""
-    return np.concatenate([view.b_uv[c] - tp.closest for c, tp in enumerate(view.traces)])
+@kernel
+def _normal_reduction(b_uv: np.ndarray, closest: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """Δθ with n_cᵀ J_c Δθ = −δ_c in every camera c (least squares): n_c the unit vector from the closest
+    trace point to B, so δ_c = n_c·(B − closest) is the distance across the trace."""
+    n_cam = b_uv.shape[0]
+    rows = np.empty((n_cam, 2))
+    deltas = np.empty(n_cam)
+    for c in range(n_cam):
+        e0, e1 = b_uv[c, 0] - closest[c, 0], b_uv[c, 1] - closest[c, 1]
+        h = max(math.hypot(e0, e1), 1e-12)
+        n0, n1 = e0 / h, e1 / h
+        rows[c, 0] = n0 * J[2 * c, 0] + n1 * J[2 * c + 1, 0]
+        rows[c, 1] = n0 * J[2 * c, 1] + n1 * J[2 * c + 1, 1]
+        deltas[c] = n0 * e0 + n1 * e1
+    return -lstsq(rows, deltas)
 
 
 class ServoTrace:
@@ -85,19 +91,12 @@ class ServoTrace:
         self.reduction = reduction
 
     def error_px(self, view: BaseView) -> float:
-        return max(abs(tp.delta) for tp in view.traces)
+        return float(np.max(np.abs(view.delta)))
 
     def direction(self, view: BaseView) -> np.ndarray:
-        e = _trace_errors(view)
         if self.reduction == "normal":
-            rows, deltas = [], []
-            for c, tp in enumerate(view.traces):
-                d = view.b_uv[c] - tp.closest
-                n = d / max(np.linalg.norm(d), 1e-12)
-                rows.append(n @ view.J[2 * c : 2 * c + 2])
-                deltas.append(n @ d)
-            return -np.linalg.lstsq(np.array(rows), np.array(deltas), rcond=None)[0]
-        return -np.linalg.pinv(view.J) @ e
+            return _normal_reduction(view.b_uv, view.closest, view.J)
+        return -np.linalg.pinv(view.J) @ (view.b_uv - view.closest).ravel()
 
 
 class ServoHorizontal:
@@ -112,29 +111,27 @@ class ServoHorizontal:
     name = "servo-horizontal"
     uses_rows = True
 
-    def _errors(self, view: BaseView) -> list[tuple[int, np.ndarray, bool]]:
-        out = []
-        for c, tp in enumerate(view.traces):
-            if tp.row_point is not None:
-                out.append((c, np.array([view.b_uv[c, 0] - tp.row_point[0], 0.0]), True))
+    def _errors(self, view: BaseView) -> tuple[np.ndarray, np.ndarray]:
+        """Rows of J and their errors (px): the u row where the trace spans B's row, both rows elsewhere."""
+        J = view.J.reshape(-1, 2, 2)
+        rows, errors = [], []
+        for c in range(len(view.b_uv)):
+            if np.isfinite(view.row_point[c, 0]):
+                rows.append(J[c, :1])
+                errors.append([view.b_uv[c, 0] - view.row_point[c, 0]])
             else:
-                out.append((c, view.b_uv[c] - tp.closest, False))
-        return out
+                rows.append(J[c])
+                errors.append(view.b_uv[c] - view.closest[c])
+        return np.concatenate(rows), np.concatenate(errors)
 
     def error_px(self, view: BaseView) -> float:
-        return max(float(np.linalg.norm(e)) for _, e, _ in self._errors(view))
+        e = view.b_uv - view.closest
+        horizontal = np.isfinite(view.row_point[:, 0])
+        return float(np.max(np.where(horizontal, np.abs(view.b_uv[:, 0] - view.row_point[:, 0]), np.hypot(e[:, 0], e[:, 1]))))
 
     def direction(self, view: BaseView) -> np.ndarray:
-        rows, rhs = [], []
-        for c, e, horizontal in self._errors(view):
-            Jc = view.J[2 * c : 2 * c + 2]
-            if horizontal:
-                rows.append(Jc[0])
-                rhs.append(e[0])
-            else:
-                rows += [Jc[0], Jc[1]]
-                rhs += [e[0], e[1]]
-        return -np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)[0]
+        rows, errors = self._errors(view)
+        return -lstsq(rows, errors)
 
 
 class CircularArc:
@@ -146,7 +143,7 @@ class CircularArc:
     uses_rows = False
 
     def error_px(self, view: BaseView) -> float:
-        return max(abs(tp.delta) for tp in view.traces)
+        return float(np.max(np.abs(view.delta)))
 
     def direction(self, view: BaseView) -> np.ndarray:
         arc = arc_to_target(view.p_KB, view.reach)

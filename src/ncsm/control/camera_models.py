@@ -18,9 +18,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ncsm.belief import Belief
-from ncsm.control.base_strategies import TracePoint
-from ncsm.csm import CSMFit, Flatten, Moments, estimate_focal, estimate_moments, initial_from_camera
-from ncsm.csm.estimation import moments
+from ncsm.csm import Moments, estimate_focal, initial_from_camera
+from ncsm.csm.estimation import (
+    _MESSAGES,
+    CONDITION_LIMIT,
+    NOT_IDENTIFIABLE,
+    OK,
+    _depth_state,
+    _moment_cost,
+    _optical_axis,
+    _solve,
+    _uncentre,
+    moments,
+)
 from ncsm.csm.model import srt
 from ncsm.csm.targeting import closest, signed_distance, trace_coefficients
 from ncsm.csm.weights import weights_by_proximity
@@ -29,7 +39,7 @@ from ncsm.jit import kernel
 from ncsm.kinematics import link_points
 from ncsm.sensors.camera import to_camera_frame
 from ncsm.sensors.vision import VisualSample
-from ncsm.smallmat import tmatvec
+from ncsm.smallmat import solve_normal
 
 Array = NDArray[np.float64]
 
@@ -38,30 +48,62 @@ ROW_GRID = 64  # coarse points over the joint range when looking for the trace p
 
 
 @kernel
-def _sample_moments(theta3: float, pivot: Array, cues_L: Array, x: Array, out: Array, lo: Array,
-                    hi: Array) -> Array:
-    """Per camera, the unit-weight moments (6·10,) of one sample's detected cues into ``out`` (J, 60);
-    the box [lo, hi] (J, 3) grows to hold them. x (J, M, 2): images, NaN where missed. Returns the count
-    of detected cues per camera (J,)."""
+def _add_sample(n: int, theta3: float, uv: Array, principal: Array, pivot: Array, cues_L: Array, theta3_all: Array,
+                Q: Array, counts: Array, lo: Array, hi: Array) -> None:
+    """Store sample n: its θ3, and per camera the unit-weight moments (6·10,) of its detected cues into
+    Q[:, n] and their count into counts[:, n]; the boxes [lo, hi] (J, 3) grow to hold them. uv (J, M, 2):
+    the cue images (px), NaN where missed; positions relative to the pivot given (the moments' origin)."""
+    theta3_all[n] = theta3
     P = link_points(theta3, pivot, cues_L)
-    J, M = x.shape[0], x.shape[1]
-    counts = np.zeros(J)
+    J, M = uv.shape[0], uv.shape[1]
     Pj, xj = np.empty((M, 3)), np.empty((M, 2))
     for j in range(J):
-        n = 0
+        k = 0
         for m in range(M):
-            if np.isfinite(x[j, m, 0]) and np.isfinite(x[j, m, 1]):
-                Pj[n], xj[n] = P[m], x[j, m]
-                for k in range(3):
-                    lo[j, k] = min(lo[j, k], P[m, k])
-                    hi[j, k] = max(hi[j, k], P[m, k])
-                n += 1
-        counts[j] = n
-        W = np.zeros((n, 3))
+            if np.isfinite(uv[j, m, 0]) and np.isfinite(uv[j, m, 1]):
+                Pj[k], xj[k] = P[m], uv[j, m] - principal[j]
+                for i in range(3):
+                    lo[j, i] = min(lo[j, i], P[m, i])
+                    hi[j, i] = max(hi[j, i], P[m, i])
+                k += 1
+        counts[j, n] = k
+        W = np.zeros((k, 3))
         W[:, 0] = 1.0
         W[:, 2] = 1.0
-        out[j] = moments(Pj[:n], xj[:n], W).ravel()
-    return counts
+        Q[j, n] = moments(Pj[:k], xj[:k], W).ravel()
+
+
+@kernel
+def _refit(M: Array, n_positive: Array, lo: Array, hi: Array, origin: Array, axes: Array, f0: Array,
+           reference: Array, u_start: Array, warm: bool):
+    """Every camera's flattened fit from its weighted moments M (J, 60): ``estimate_moments`` for J cameras
+    in one call, warm-started from the previous fits' flattening states u_start (J, 4).
+
+    Returns status (J,), payload (J, 2), C (J, 6), Z_r (J,), the states u (J, 4) and Γ* (J,)."""
+    J = M.shape[0]
+    status = np.zeros(J, dtype=np.int64)
+    payload = np.zeros((J, 2))
+    C = np.zeros((J, 6))
+    depth_ref, cost = np.zeros(J), np.zeros(J)
+    u = np.zeros((J, 4))
+    empty2, empty3 = np.zeros((0, 2)), np.zeros((0, 3))
+    ref = reference - origin
+    for j in range(J):
+        Mj = M[j].reshape(6, 10)
+        out = _solve(Mj, n_positive[j], lo[j], hi[j], axes[j], True, True, f0[j], ref, 1e-10, 100, empty3, empty2,
+                     empty3, 0, 1.0, u_start[j], warm)
+        status[j] = out[0]
+        payload[j] = out[1]
+        if out[0] != OK:
+            continue
+        Cc, N6, c, u[j] = out[2], out[3], out[4], out[10]
+        C[j], condition, _ = _uncentre(Cc, N6, c, origin)
+        if not condition <= CONDITION_LIMIT:
+            status[j], payload[j, 0] = NOT_IDENTIFIABLE, condition
+            continue
+        cost[j] = _moment_cost(Mj, c, Cc, out[8], out[9])
+        depth_ref[j] = _depth_state(u[j], c, ref)[2]
+    return status, payload, C, depth_ref, u, cost
 
 
 @kernel
@@ -91,8 +133,36 @@ def _row_point(T: Array, lo: float, hi: float, y: float) -> tuple[bool, float]:
 
 
 @kernel
+def _perceive(T: Array, Cs: Array, depth_ref: Array, reference: Array, x: Array, principal: Array, lo: float,
+              hi: float, with_rows: bool):
+    """``CameraSpaceEstimator.perceive`` for traces T (J, 3, 2), fits Cs (J, 6) flattened to depths Z_r (J,)
+    at ``reference`` and B's images x (J, 2) relative to the principal points (J, 2)."""
+    ok, p_KB = _locate(Cs, depth_ref, reference, x)
+    J = T.shape[0]
+    closest = np.empty((J, 2))
+    row = np.full((J, 2), np.nan)
+    delta, theta = np.empty(J), np.empty(J)
+    for j in range(J):
+        Tj = T[j:j + 1]
+        delta[j], theta[j] = signed_distance(Tj, lo, hi, x[j])
+        closest[j] = _tip_image(Tj, theta[j]) + principal[j]
+        if with_rows:
+            found, th_row = _row_point(Tj, lo, hi, x[j, 1])
+            if found:
+                row[j] = _tip_image(Tj, th_row) + principal[j]
+    return ok, p_KB, closest, delta, theta, row
+
+
+@kernel
+def _tip_image(T: Array, theta3: float) -> Array:
+    """The tip's model image (2,) at θ3 for one camera's trace T (1, 3, 2), relative to the principal point."""
+    return T[0, 0] + T[0, 1] * math.cos(theta3) + T[0, 2] * math.sin(theta3)
+
+
+@kernel
 def _locate(Cs: Array, depth_ref: Array, reference: Array, x: Array) -> tuple[bool, Array]:
-    """B in K (3,) from its images x (J, 2) through the flattened models (``CameraSpaceEstimator.locate``)."""
+    """B in K (3,) from its images x (J, 2) through models flattened at one reference (3,) to depths Z_r (J,)
+    (``CameraSpaceEstimator.locate``)."""
     J = Cs.shape[0]
     M = np.empty((2 * J, 3))
     y = np.empty(2 * J)
@@ -101,15 +171,12 @@ def _locate(Cs: Array, depth_ref: Array, reference: Array, x: Array) -> tuple[bo
         s = Cs[j, 0] ** 2 + Cs[j, 1] ** 2 + Cs[j, 2] ** 2 + Cs[j, 3] ** 2
         r3 = S[2] / s
         Zr = depth_ref[j]
-        r3_ref = r3[0] * reference[j, 0] + r3[1] * reference[j, 1] + r3[2] * reference[j, 2]
+        r3_ref = r3[0] * reference[0] + r3[1] * reference[1] + r3[2] * reference[2]
         for i in range(2):
             for k in range(3):
                 M[2 * j + i, k] = Zr * S[i, k] - x[j, i] * r3[k]
             y[2 * j + i] = x[j, i] * (Zr - r3_ref) - Zr * Cs[j, 4 + i]
-    U, sv, Vt = np.linalg.svd(M, full_matrices=False)
-    if sv[-1] <= 1e-9 * sv[0]:
-        return False, np.zeros(3)
-    return True, tmatvec(Vt, tmatvec(U, y) / sv)  # the least-squares solution V Σ⁻¹ Uᵀ y
+    return solve_normal(M, y, 1e-9)
 
 
 class CameraSpaceEstimator:
@@ -127,12 +194,19 @@ class CameraSpaceEstimator:
         self._n = 0
         self._theta3 = np.empty(256)
         self._Q = np.empty((n_cam, 256, 60))  # per camera and sample: unit-weight moments
-        self._counts = np.empty((n_cam, 256))  # detected cues
+        self._counts = np.empty((n_cam, 256), dtype=np.int64)  # detected cues
         self._lo = np.full((n_cam, 3), np.inf)
         self._hi = np.full((n_cam, 3), -np.inf)
-        self.fits: list[CSMFit] | None = None
-        self._traces: Array | None = None  # (n_cam, 3, 2) tip-image coefficients of the current fits
-        self.focal_px = [cam.focal_px for cam in belief.cameras]  # f0 for flattening; refined from data
+        # The current fits: C (n_cam, 6), Z_r (n_cam,) of the reference, its flattening state u (n_cam, 4) and
+        # the tip-image coefficients of the traces (n_cam, 3, 2); None before the first fit.
+        self._C: Array | None = None
+        self._depth_ref = np.zeros(n_cam)
+        self._u = np.zeros((n_cam, 4))
+        self._reference = np.zeros(3)
+        self._traces: Array | None = None
+        # The branch of every fit: the nominal cameras' optical axes, then the previous fits'.
+        self._axes = np.stack([np.asarray(cam.R_KC, dtype=float)[:, 2] for cam in belief.cameras])
+        self.focal_px = np.array([cam.focal_px for cam in belief.cameras], dtype=float)  # f0, refined from data
 
     @property
     def n_samples(self) -> int:
@@ -141,7 +215,7 @@ class CameraSpaceEstimator:
     @property
     def C(self) -> np.ndarray | None:
         """(n_cam, 6) current C of every camera, or None before the first fit."""
-        return None if self.fits is None else np.stack([f.C for f in self.fits])
+        return None if self._C is None else self._C.copy()
 
     def add(self, sample: VisualSample) -> None:
         """Store a sample's arm angle (encoder) and cue images."""
@@ -150,45 +224,52 @@ class CameraSpaceEstimator:
             self._theta3 = np.concatenate([self._theta3, np.empty(n)])
             self._Q = np.concatenate([self._Q, np.empty_like(self._Q)], axis=1)
             self._counts = np.concatenate([self._counts, np.empty_like(self._counts)], axis=1)
-        th = float(sample.encoders.theta3)
-        self._theta3[n] = th
-        x = np.ascontiguousarray(sample.cues_uv - self._principal[:, None, :])
-        self._counts[:, n] = _sample_moments(th, self._pivot_rel, self._cues_L, x, self._Q[:, n], self._lo, self._hi)
+        _add_sample(n, sample.encoders.theta3, sample.cues_uv, self._principal, self._pivot_rel, self._cues_L,
+                    self._theta3, self._Q, self._counts, self._lo, self._hi)
         self._n = n + 1
 
     def tip(self, theta3: np.ndarray | float) -> np.ndarray:
         return self.b.arm.tip(theta3)
 
-    def _moments(self, c: int, theta3_terminal: float | None) -> Moments:
-        """Camera c's samples weighted toward θ3_terminal (Gaussian, floor WEIGHT_FLOOR; uniform if None)."""
+    def _moments(self, c: int) -> Moments:
+        """Camera c's samples with uniform weight."""
         n = self._n
-        if theta3_terminal is None:
-            w = np.ones(n)
-        else:
-            w = np.maximum(weights_by_proximity(self._theta3[:n], theta3_terminal, self.width), WEIGHT_FLOOR)
-        M = (w @ self._Q[c, :n]).reshape(6, 10)
-        return Moments(M=M, n_positive=int(self._counts[c, :n].sum()), lo=self._lo[c], hi=self._hi[c],
-                       origin=self._origin)
+        return Moments(M=self._Q[c, :n].sum(axis=0).reshape(6, 10), n_positive=int(self._counts[c, :n].sum()),
+                       lo=self._lo[c], hi=self._hi[c], origin=self._origin)
 
-    def _reference(self, theta3_terminal: float | None) -> np.ndarray:
+    def _reference_at(self, theta3_terminal: float | None) -> np.ndarray:
         """The flattening reference: the nominal tip at the terminal θ3 (mid-range if None)."""
         lo, hi = self.limits
         return self.tip(0.5 * (lo + hi) if theta3_terminal is None else theta3_terminal)
 
     def _initial(self, c: int, ref: np.ndarray) -> np.ndarray:
         """Branch choice: the previous fit, or the nominal camera's weak perspective at the reference."""
-        if self.fits is not None:
-            return self.fits[c].C
+        if self._C is not None:
+            return self._C[c]
         cam = self.b.cameras[c]
         return initial_from_camera(cam.R_KC, cam.p_KO, cam.focal_px, float(to_camera_frame(cam, ref)[2]))
 
     def fit(self, theta3_terminal: float | None) -> None:
-        """Refit every camera's C (paper Γ*), weighted toward ``theta3_terminal`` and flattened at the tip there."""
-        ref = self._reference(theta3_terminal)
-        self.fits = [estimate_moments(self._moments(c, theta3_terminal), initial=self._initial(c, ref),
-                                      flatten=Flatten(focal_px=self.focal_px[c], reference=ref))
-                     for c in range(len(self.b.cameras))]
-        self._traces = trace_coefficients(self.C, self.b.arm.pivot, self.b.arm.length)
+        """Refit every camera's C (paper Γ*), weighted toward ``theta3_terminal`` and flattened at the tip there.
+
+        Warm-started from the previous fits (their flattening states), which a refit after a few more
+        samples barely moves. Raises EstimationError naming the camera that cannot be fitted."""
+        ref = self._reference_at(theta3_terminal)
+        n = self._n
+        if theta3_terminal is None:
+            w = np.ones(n)
+        else:
+            w = np.maximum(weights_by_proximity(self._theta3[:n], theta3_terminal, self.width), WEIGHT_FLOOR)
+        M = np.matmul(w, self._Q[:, :n])  # (n_cam, 60): the weighted sum of the per-sample moments
+        status, payload, C, depth_ref, u, _ = _refit(M, self._counts[:, :n].sum(axis=1), self._lo,
+                                                     self._hi, self._origin, self._axes, self.focal_px, ref, self._u,
+                                                     self._C is not None)
+        for c in range(len(status)):
+            if status[c] != OK:
+                raise EstimationError(f"camera {self.b.camera_names[c]}: " + _MESSAGES[status[c]].format(*payload[c]))
+        self._C, self._depth_ref, self._u, self._reference = C, depth_ref, u, ref
+        self._axes = np.stack([_optical_axis(Cj) for Cj in C])
+        self._traces = trace_coefficients(C, self.b.arm.pivot, self.b.arm.length)
 
     def calibrate_focal(self, theta3_terminal: float | None) -> None:
         """Replace each camera's f0 by the focal length the samples' perspective implies (``estimate_focal``).
@@ -200,32 +281,26 @@ class CameraSpaceEstimator:
         """
         if self.b.control.focal == "nominal":
             return
-        ref = self._reference(theta3_terminal)
+        ref = self._reference_at(theta3_terminal)
         for c in range(len(self.b.cameras)):
-            self.focal_px[c] = estimate_focal(self._moments(c, None), self._initial(c, ref), ref,
+            self.focal_px[c] = estimate_focal(self._moments(c), self._initial(c, ref), ref,
                                               self.b.cameras[c].focal_px).focal_px
 
     # ------------------------------------------------------------ questions in pixels
 
-    def predict_tip(self, c: int, theta3: np.ndarray | float) -> np.ndarray:
-        """Model image (px) of the nominal tip at θ3 in camera c."""
-        assert self._traces is not None
-        T = self._traces[c]
-        return T[0] + np.multiply.outer(np.cos(theta3), T[1]) + np.multiply.outer(np.sin(theta3), T[2]) \
-            + self._principal[c]
-
-    def trace_point(self, c: int, b_uv: np.ndarray, with_row: bool) -> TracePoint:
-        """Fig. 2's δ for B's image ``b_uv`` (px) in camera c and, if ``with_row``, the trace point on B's row."""
-        assert self._traces is not None
-        T = self._traces[c:c + 1]
-        x = b_uv - self._principal[c]
+    def perceive(self, b_uv: np.ndarray, with_rows: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                                     np.ndarray]:
+        """From B's image ``b_uv`` (n_cam, 2) px: B's position in K (``locate``), and per camera the tip's trace
+        point nearest to it (n_cam, 2) px, Fig. 2's δ (n_cam,) px and its θ3 (n_cam,) rad, and, if
+        ``with_rows``, the trace point on B's image row (n_cam, 2) px (NaN where the trace does not span
+        it, or not asked for)."""
+        assert self._traces is not None and self._C is not None
         lo, hi = self.limits
-        delta, theta = signed_distance(T, lo, hi, x)
-        row = None
-        if with_row:
-            found, th_row = _row_point(T, lo, hi, x[1])
-            row = self.predict_tip(c, th_row) if found else None
-        return TracePoint(self.predict_tip(c, theta), float(delta), float(theta), row)
+        ok, p_KB, *traces = _perceive(self._traces, self._C, self._depth_ref, self._reference,
+                                      np.ascontiguousarray(b_uv - self._principal), self._principal, lo, hi, with_rows)
+        if not ok:
+            raise EstimationError("the camera models do not triangulate B")
+        return p_KB, *traces
 
     def locate(self, b_uv: np.ndarray) -> np.ndarray:
         """B's position in K (m) from its image in every camera (px), through the flattened models.
@@ -237,10 +312,8 @@ class CameraSpaceEstimator:
         camera, solved by least squares. Unlike the affine ``ncsm.csm.locate``,
         it stays right for a target metres deeper than the samples.
         """
-        assert self.fits is not None
-        depth = np.array([f.flattening.depth_ref for f in self.fits])
-        ref = np.stack([f.flattening.reference for f in self.fits])
-        ok, p = _locate(self.C, depth, ref, np.ascontiguousarray(b_uv - self._principal))
+        assert self._C is not None
+        ok, p = _locate(self._C, self._depth_ref, self._reference, np.ascontiguousarray(b_uv - self._principal))
         if not ok:
             raise EstimationError("the camera models do not triangulate B")
         return p
@@ -259,5 +332,4 @@ class CameraSpaceEstimator:
 
     def reach(self, p_KB: np.ndarray) -> float:
         """x (m, in K) of the nominal tip when it is at B's estimated height (the arm plane's reach)."""
-        th = self.theta3_for_height(float(p_KB[2]))
-        return float(self.tip(th)[0])
+        return float(self.b.arm.pivot[0]) + self.b.arm.length * math.cos(self.theta3_for_height(float(p_KB[2])))

@@ -8,11 +8,13 @@ only place where truth and belief meet, and it passes only these values.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
 from ncsm.sensors.vision import Encoders, VisualSample
+from ncsm.trajectory import Quintic
 
 
 @dataclass(frozen=True)
@@ -26,6 +28,14 @@ class Command:
     status: None while running; otherwise the controller's own verdict
     ("engaged", "lost-target", "aborted", "finished"), which ends the run.
     phase: a short label for plots and records.
+    plan, hold_until: a promise that lets the loop skip calls that would change
+    nothing (paper §3: the reference trajectory is passed to the joint-level
+    controller and updated when new visual information arrives). Until
+    ``hold_until`` (s), unless samples are delivered, the controller's command
+    at every control tick would be these wheel rates with θ3_r, θ̇3_r sampled
+    from ``plan`` at that tick (or held as above when ``plan`` is None); the
+    loop then samples it itself instead of calling ``update``. The default
+    (−inf) promises nothing: ``update`` is called at every tick.
     """
 
     t: float
@@ -34,10 +44,13 @@ class Command:
     theta3_rate_ref: float
     status: str | None = None
     phase: str = ""
+    plan: Quintic | None = None
+    hold_until: float = -math.inf
 
 
 class Controller(Protocol):
-    """A control strategy. Construct with ``(belief)``; then call ``update`` repeatedly."""
+    """A control strategy. Construct with ``(belief)``; then call ``update`` at every control tick and
+    whenever samples are delivered (the loop may skip ticks inside a Command's hold, see ``Command``)."""
 
     def update(self, t: float, encoders: Encoders, samples: Sequence[VisualSample]) -> Command:
         """Return the command at time t (s) from the latest encoders and newly delivered samples."""

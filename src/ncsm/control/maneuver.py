@@ -30,19 +30,48 @@ from collections.abc import Sequence
 import numpy as np
 
 from ncsm.belief import Belief
-from ncsm.control.base_geometry import image_jacobian
+from ncsm.control.base_geometry import image_jacobian, moved_image
 from ncsm.control.base_strategies import BaseView, make_strategy, saturate
 from ncsm.control.camera_models import CameraSpaceEstimator
 from ncsm.control.interface import Command
-from ncsm.control.trajectory import Quintic
-from ncsm.geometry import world_to_cart_point
-from ncsm.kinematics import arc_step
-from ncsm.sensors.camera import camera_arrays
+from ncsm.sensors.camera import camera_table
 from ncsm.sensors.vision import Encoders, VisualSample
+from ncsm.trajectory import Quintic
 
 SETTLE_S = 0.15  # s the wheels get to come to rest before frames are averaged
 SWEEP_MARGIN = math.radians(1.0)  # rad the sweep keeps from the lower joint limit
 WHEEL_ANGLE_GAIN = 8.0  # 1/s: feedback on the wheel-angle plan during a look-then-move step
+
+
+class FrameAverage:
+    """Running mean and scatter of B's images over the frames of one look (Welford's update: O(1) a frame)."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self._mean: np.ndarray | None = None
+        self._m2: np.ndarray | None = None
+
+    def add(self, b_uv: np.ndarray) -> None:
+        """One frame's image of B (n_cam, 2), px."""
+        self.n += 1
+        if self._mean is None:
+            self._mean, self._m2 = b_uv.astype(float), np.zeros_like(b_uv, dtype=float)
+            return
+        d = b_uv - self._mean
+        self._mean = self._mean + d / self.n
+        self._m2 = self._m2 + d * (b_uv - self._mean)
+
+    @property
+    def mean(self) -> np.ndarray:
+        """(n_cam, 2) the frames' mean, px."""
+        assert self._mean is not None
+        return self._mean.copy()
+
+    @property
+    def max_std(self) -> float:
+        """The largest sample standard deviation (ddof 1) over the image coordinates, px (needs n ≥ 2)."""
+        assert self._m2 is not None and self.n >= 2
+        return math.sqrt(float(self._m2.max()) / (self.n - 1))
 
 
 class CSMManeuver:
@@ -53,7 +82,7 @@ class CSMManeuver:
         self.cfg = belief.control
         self.strategy = make_strategy(self.cfg.base, self.cfg.reduction)
         self.est = CameraSpaceEstimator(belief)
-        self.cams = camera_arrays(belief.cameras)  # the nominal cameras, for the image Jacobian
+        self.cams = camera_table(belief.cameras)  # the nominal cameras, for the image Jacobian
         lo, hi = belief.arm.limits
         self.rest = hi  # arm "out of the way": raised
         self.sweep_low = lo + SWEEP_MARGIN  # stay off the hard stop
@@ -65,7 +94,7 @@ class CSMManeuver:
         self.p_KB: np.ndarray | None = None
         self.theta3_goal: float | None = None
         self.b_avg: np.ndarray | None = None
-        self.frames: list[np.ndarray] = []
+        self.frames = FrameAverage()
         self.t_phase = 0.0
         self.wheel_plan: tuple[Quintic, Quintic] | None = None
         self.steps = 0
@@ -84,31 +113,42 @@ class CSMManeuver:
 
     def _command(self, t: float, rates: np.ndarray | tuple[float, float], status: str | None = None) -> Command:
         q, v, _ = self.arm_plan.evaluate(t)
-        return Command(t, (float(rates[0]), float(rates[1])), q, v, status=status, phase=self.phase)
+        return Command(t, (float(rates[0]), float(rates[1])), q, v, status=status, phase=self.phase,
+                       plan=self.arm_plan, hold_until=self._hold_until(t))
+
+    def _hold_until(self, t: float) -> float:
+        """Until when this call's command holds (``Command``): the next decision needs a sample, the end of
+        the arm's current plan, or (look-then-move steps, the end of an engagement) every tick."""
+        plan_end = self.arm_plan.t0 + self.arm_plan.T
+        if self.phase in ("approach", "settle"):
+            return math.inf  # decided on samples only
+        if self.phase == "sweep":
+            return math.inf if self.sweep_returning else plan_end
+        if self.phase == "probe":
+            if not self.arm_plan.done(t):
+                return plan_end
+            return math.inf if not self.probed else -math.inf
+        if self.phase == "engage" and not self.arm_plan.done(t):
+            return plan_end
+        return -math.inf  # step: wheel-angle feedback from the encoders at every tick
 
     def _view(self, b_uv: np.ndarray) -> BaseView:
-        p_KB = self.est.locate(b_uv)
-        rows = self.strategy.uses_rows
-        traces = tuple(self.est.trace_point(c, b_uv[c], rows) for c in range(len(self.b.cameras)))
+        p_KB, closest, delta, theta, row = self.est.perceive(b_uv, self.strategy.uses_rows)
         J = image_jacobian(self.cams, p_KB, self.b.wheel_radius, self.b.track)
-        return BaseView(b_uv, traces, J, p_KB, self.est.reach(p_KB), self.b.wheel_radius, self.b.track)
+        return BaseView(b_uv, closest, delta, theta, row, J, p_KB, self.est.reach(p_KB), self.b.wheel_radius,
+                        self.b.track)
 
     def _compensated_target(self, sample: VisualSample, enc: Encoders) -> np.ndarray:
         """B's image now, from a sample taken ``latency`` ago and the wheel turns since (first order in J)."""
-        d_theta = enc.wheel_angles - sample.encoders.wheel_angles
-        b = sample.target_uv
-        if self.p_KB is None or not np.any(d_theta):
-            return b
-        # B's estimated position now: undo the cart's motion since the sample (odometry, nominal r and b).
-        dx, dy, dphi = arc_step(0.0, 0.0, 0.0, d_theta[0], d_theta[1], self.b.wheel_radius, self.b.track)
-        p_now = world_to_cart_point(dx, dy, dphi, self.p_KB)
-        J = image_jacobian(self.cams, 0.5 * (p_now + self.p_KB), self.b.wheel_radius, self.b.track)
-        return b + (J @ d_theta).reshape(b.shape)
+        d1, d2 = (enc.wheel_angles - sample.encoders.wheel_angles).tolist()
+        if self.p_KB is None or (d1 == 0.0 and d2 == 0.0):
+            return sample.target_uv
+        return moved_image(self.cams, sample.target_uv, self.p_KB, d1, d2, self.b.wheel_radius, self.b.track)
 
     def _record(self, t: float, view: BaseView) -> None:
         self.log["t"].append(t)
         self.log["error_px"].append(self.strategy.error_px(view))
-        self.log["delta"].append([tp.delta for tp in view.traces])
+        self.log["delta"].append(view.delta)
         self.log["phase"].append(self.phase)
 
     def _refit(self) -> None:
@@ -122,7 +162,7 @@ class CSMManeuver:
     def update(self, t: float, encoders: Encoders, samples: Sequence[VisualSample]) -> Command:
         for s in samples:
             self.est.add(s)
-            if np.all(np.isfinite(s.target_uv)):
+            if s.sees_target:
                 self.latest = s
                 self.missing = 0
             else:
@@ -138,7 +178,7 @@ class CSMManeuver:
             self.missing = 0  # frames hidden by the probing arm do not count
         self.phase = phase
         self.t_phase = t
-        self.frames = []
+        self.frames = FrameAverage()
 
     def _phase_sweep(self, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Command:
         if self.arm_plan.done(t) and not self.sweep_returning:
@@ -146,14 +186,14 @@ class CSMManeuver:
             self.sweep_returning = True
         # The cart stands: every frame of B is the same view; average them for the first location.
         for s in samples:
-            if np.all(np.isfinite(s.target_uv)):
-                self.frames.append(s.target_uv)
+            if s.sees_target:
+                self.frames.add(s.target_uv)
         last_taken = samples[-1].t_taken if samples else -math.inf
         sweep_end = self.arm_plan.t0 + self.arm_plan.T
         if self.sweep_returning and last_taken >= sweep_end:
-            if not self.frames:
+            if not self.frames.n:
                 return self._command(t, (0.0, 0.0), status="lost-target")
-            b = np.mean(self.frames, axis=0)
+            b = self.frames.mean
             self.est.fit(None)
             self.est.calibrate_focal(None)
             self.est.fit(None)
@@ -181,21 +221,21 @@ class CSMManeuver:
 
     def _frames_needed(self) -> int:
         """Frames to average for this look: few while far, until the standard error is small near the goal."""
-        n = len(self.frames)
+        n = self.frames.n
         near = self.last_error is not None and self.last_error < 10.0 * self.cfg.tolerance_px
         if n < self.cfg.average_frames or not near:
             return self.cfg.average_frames
-        sigma = float(np.max(np.std(np.array(self.frames), axis=0, ddof=1)))
+        sigma = self.frames.max_std
         needed = math.ceil((sigma / self.cfg.precision_px) ** 2)
         return min(max(needed, self.cfg.average_frames), self.cfg.max_average_frames)
 
     def _phase_settle(self, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Command:
         for s in samples:
             if s.t_taken >= self.t_phase + SETTLE_S and np.all(np.isfinite(s.target_uv)):
-                self.frames.append(s.target_uv)
-        if len(self.frames) < self._frames_needed():
+                self.frames.add(s.target_uv)
+        if self.frames.n < self._frames_needed():
             return self._command(t, (0.0, 0.0))
-        b = np.mean(self.frames, axis=0)
+        b = self.frames.mean
         self.b_avg = b
         self._refit()
         view = self._view(b)

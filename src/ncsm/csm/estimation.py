@@ -611,13 +611,16 @@ def _next_state(hu: Array, hg: Array, n: int, implied: Array, centroid: Array, r
 
 @kernel
 def _solve(M: Array, n_pos: int, lo: Array, hi: Array, axis: Array, has_axis: bool, flatten: bool, f0: float,
-           reference: Array, tol: float, max_passes: int, P: Array, x: Array, W: Array, loss: int, f_scale: float):
+           reference: Array, tol: float, max_passes: int, P: Array, x: Array, W: Array, loss: int, f_scale: float,
+           u_start: Array, warm: bool):
     """The pass loop of ``estimate`` (module docstring) on the moments M of the samples.
 
     P, x, W (per sample) are read only for a robust loss (``loss`` ≠ 0), whose weights change per sample
-    and pass. Returns (status, payload (2,), C' (centred), its normal matrix (6, 6), the centroid,
-    LM iterations, passes, success, the last pass's flattening α, β, the implied state u (4,) and the
-    robust weights (N,)). On failure only status and payload count.
+    and pass. With ``warm`` the first pass is flattened by the state ``u_start`` (the state a previous fit
+    of nearly the same samples implied) instead of starting from the raw images: a refit after one more
+    sample then takes two or three passes instead of seven. Returns (status, payload (2,), C' (centred),
+    its normal matrix (6, 6), the centroid, LM iterations, passes, success, the last pass's flattening
+    α, β, the implied state u (4,) and the robust weights (N,)). On failure only status and payload count.
     """
     payload = np.zeros(2)
     loss_w = np.ones(P.shape[0])
@@ -645,6 +648,12 @@ def _solve(M: Array, n_pos: int, lo: Array, hi: Array, axis: Array, has_axis: bo
     change = math.inf
     Cc, N6, converged = np.zeros(6), np.zeros((6, 6)), False
     Wl = W.copy()
+    if flatten and warm:
+        u_used = u_start.copy()
+        u0, r3, Z_r = _depth_state(u_used, c, reference)
+        if _positive(u0, r3, Z_r, lo, hi, c):
+            alpha, beta = u0 / Z_r, r3 / Z_r
+            used = True
     while passes < max_passes:
         passes += 1
         alpha_pass, beta_pass = alpha, beta  # this pass's flattening (alpha, beta move on to the next one)
@@ -857,7 +866,7 @@ def _run(mo: Moments, initial: ArrayLike | None, flatten: Flatten | None, tol: f
     ref = np.zeros(3) if flatten is None else flatten.reference - mo.origin
     f0 = 1.0 if flatten is None else float(flatten.focal_px)
     out = _solve(mo.M, mo.n_positive, mo.lo, mo.hi, axis, initial is not None, flatten is not None, f0, ref,
-                 float(tol), int(max_passes), *samples, _LOSS_CODES[loss], float(f_scale))
+                 float(tol), int(max_passes), *samples, _LOSS_CODES[loss], float(f_scale), np.zeros(4), False)
     status, payload = out[0], out[1]
     if status != OK:
         raise EstimationError(_MESSAGES[status].format(*payload))

@@ -9,10 +9,29 @@ detected centroid, px²) as (N, 2, 2) weights.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ncsm.jit import kernel
+
 Array = NDArray[np.float64]
+
+
+@kernel
+def proximity_weight(theta3: float, theta3_terminal: float, width: float) -> float:
+    """exp(−½((θ3 − θ3_terminal)/width)²) of one sample (``weights_by_proximity``)."""
+    u = (theta3 - theta3_terminal) / width
+    return math.exp(-0.5 * u * u)
+
+
+@kernel
+def _proximity_weights(theta3: Array, theta3_terminal: float, width: float) -> Array:
+    out = np.empty_like(theta3)
+    for i in range(theta3.shape[0]):
+        out[i] = proximity_weight(theta3[i], theta3_terminal, width)
+    return out
 
 
 def weights_by_proximity(theta3: ArrayLike, theta3_terminal: float, width: float) -> Array:
@@ -23,8 +42,8 @@ def weights_by_proximity(theta3: ArrayLike, theta3_terminal: float, width: float
     """
     if not width > 0:
         raise ValueError(f"width must be > 0, got {width}")
-    u = (np.asarray(theta3, dtype=float) - theta3_terminal) / width
-    return np.exp(-0.5 * u * u)
+    t = np.asarray(theta3, dtype=float)
+    return _proximity_weights(np.ascontiguousarray(t.reshape(-1)), float(theta3_terminal), float(width)).reshape(t.shape)
 
 
 def weights_by_recency(t: ArrayLike, t_now: float, half_life: float) -> Array:

@@ -41,7 +41,7 @@ properties read it (copies).
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -74,8 +74,9 @@ from ncsm.plant.dynamics import (
     wheel_loss_weights,
     wheel_system,
 )
-from ncsm.plant.interface import Array, EnergyLedger
+from ncsm.plant.interface import OBS_SIZE, Array, EnergyLedger, sane
 from ncsm.scenario import Arm, Motors, Platform
+from ncsm.trajectory import Quintic, quintic_at
 
 # Layout of the state vector.
 XW = 0  # 6 entries: wheels' ξ (i1, i2, θ̇1, θ̇2, V1, V2)
@@ -86,117 +87,161 @@ THETA = 15  # 2 entries: wheel angles θ1, θ2 (rad)
 POSE = 17  # 3 entries: x, y, φ of K in W (m, m, rad)
 WORK, JOULE, FRICTION, STOP = 20, 21, 22, 23  # energy integrals (J)
 STEP = 24  # steps taken (an integer, exact in a float64 up to 2^53)
-STATE_SIZE = 25
+OBS = 25  # OBS_SIZE entries: the observation (ncsm.plant.interface.OBS_*), written after every advance
+STATE_SIZE = OBS + OBS_SIZE
+
+# Layout of the maps vector: everything the step kernel needs besides the state, in one array (a kernel
+# call then checks one argument's type, not thirty).
+PHI_W = 0  # (6, 6) wheels' transition
+PSI_THETA = 36  # (2, 6) Δθ1, Δθ2 of a step (rad)
+PSI_CHARGE = 48  # (2, 6) ∫i1, ∫i2 of a step (A·s)
+W_W = 60  # (2, 6, 6) Joule, friction energy of a step (J)
+PHI_A = 132  # (2, 6, 6) arm's transition: free, held by a stop
+PSI_A = 204  # (2, 6) ∫i3 of a step (A·s): free, held
+W_A = 216  # (2, 6, 6) arm's Joule energy of a step (J): free, held
+(SERVO_EVERY, SERVO_PERIOD, DT, VOLTAGE_LIMIT, RATE_KP, RATE_KI, KP, KI, KD, LO, HI, K_ARM, INERTIA_ARM, ARM_MASS,
+ ARM_LENGTH, WHEEL_RADIUS, TRACK, PHI0) = range(288, 306)  # scalars: servo steps, s, s, V, gains, rad, N·m/A, …
+MAPS_SIZE = 306
 
 
-class _Maps(NamedTuple):
-    """Everything the step kernel needs besides the state (built once per plant)."""
-
-    Phi_w: Array  # (6, 6) wheels' transition
-    Psi_theta: Array  # (2, 6) Δθ1, Δθ2 of a step (rad)
-    Psi_charge: Array  # (2, 6) ∫i1, ∫i2 of a step (A·s)
-    W_w: Array  # (2, 6, 6) Joule, friction energy of a step (J)
-    Phi_a: Array  # (2, 6, 6) arm's transition: free, held by a stop
-    psi_a: Array  # (2, 6) ∫i3 of a step (A·s): free, held
-    W_a: Array  # (2, 6, 6) arm's Joule energy of a step (J): free, held
-    servo_every: int
-    servo_period: float  # s
-    dt: float  # s
-    voltage_limit: float  # V
-    rate_kp: float
-    rate_ki: float
-    kp: float
-    ki: float
-    kd: float
-    lo: float  # rad
-    hi: float  # rad
-    k_arm: float  # N·m/A, N_a Km
-    inertia_arm: float  # kg·m², J_a
-    arm_mass: float  # kg
-    arm_length: float  # m
-    wheel_radius: float  # m
-    track: float  # m
-    phi0: float  # rad, start heading
-
+# The step kernel indexes the state and maps vectors directly (offsets above): slicing them into views
+# inside the loop costs more than the arithmetic of a step.
 
 @kernel
-def _dot(a: Array, x: Array) -> float:
-    """a·x for two vectors of six (a loop: NumPy's dot would allocate and dispatch per call)."""
+def _dot(m: Array, row: int, S: Array, x: int) -> float:
+    """Σ_i m[row + i] S[x + i] over six entries: a row of a map times one of the state's ξ."""
     total = 0.0
     for i in range(6):
-        total += a[i] * x[i]
+        total += m[row + i] * S[x + i]
     return total
 
 
 @kernel
-def _quadratic(W: Array, x: Array) -> float:
-    """xᵀ W x for a (6, 6) W and a (6,) x."""
+def _quadratic(m: Array, W: int, S: Array, x: int) -> float:
+    """ξᵀ W ξ for the (6, 6) W at m[W:] and ξ = S[x:x + 6]."""
     total = 0.0
     for i in range(6):
-        total += x[i] * _dot(W[i], x)
+        total += S[x + i] * _dot(m, W + 6 * i, S, x)
     return total
 
 
 @kernel
-def _advance(S: Array, m: _Maps, n: int, w1: float, w2: float, theta3_ref: float, theta3_rate_ref: float,
-             t_ref: float) -> None:
-    """Advance the state S by n steps under wheel-rate commands (w1, w2) rad/s and the arm reference
-    θ3_r(t) = theta3_ref + theta3_rate_ref (t − t_ref) (rad, rad/s, s), extrapolated to each servo instant."""
-    xw = S[XW:XW + 6]
-    xa = S[XA:XA + 6]
-    new = np.empty(6)
+def _transition(m: Array, Phi: int, S: Array, x: int) -> None:
+    """ξ ← Φ ξ in place, for the (6, 6) Φ at m[Phi:] and ξ = S[x:x + 6]."""
+    x0, x1, x2, x3, x4, x5 = _dot(m, Phi, S, x), _dot(m, Phi + 6, S, x), _dot(m, Phi + 12, S, x), \
+        _dot(m, Phi + 18, S, x), _dot(m, Phi + 24, S, x), _dot(m, Phi + 30, S, x)
+    S[x], S[x + 1], S[x + 2], S[x + 3], S[x + 4], S[x + 5] = x0, x1, x2, x3, x4, x5
+
+
+@kernel
+def _advance(S: Array, m: Array, n: int, w1: float, w2: float, theta3_ref: float, theta3_rate_ref: float,
+             t_ref: float, plan: Array, every: int, ticks: Array) -> bool:
+    """Advance the state S by n steps of the plant with maps m (``BuiltinPlant.advance``); ``plan`` is empty
+    or a plan's 8 coefficients. Returns whether the state stayed sane (``ncsm.plant.interface.sane``)."""
+    servo_every, dt, lo, hi = int(m[SERVO_EVERY]), m[DT], m[LO], m[HI]
+    mass, length, inertia = m[ARM_MASS], m[ARM_LENGTH], m[INERTIA_ARM]
+    r, b = m[WHEEL_RADIUS], m[TRACK]
+    A = XA  # the arm's ξ
+    k0 = int(S[STEP])
+    row = 0
     for _ in range(n):
         k = int(S[STEP])
-        if k % m.servo_every == 0:
-            T, lim = m.servo_period, m.voltage_limit
-            xw[4], S[INT_W] = wheel_rate_voltage(w1, xw[2], S[INT_W], m.rate_kp, m.rate_ki, T, lim)
-            xw[5], S[INT_W + 1] = wheel_rate_voltage(w2, xw[3], S[INT_W + 1], m.rate_kp, m.rate_ki, T, lim)
-            ref = theta3_ref + theta3_rate_ref * (k * m.dt - t_ref)
+        if every > 0 and k != k0 and k % every == 0:  # a tick inside the window: resample, observe
+            t = k * dt
+            if plan.shape[0] == 8:
+                theta3_ref, theta3_rate_ref, _ = quintic_at(plan, t)
+                t_ref = t
+            if row < ticks.shape[0]:
+                _observe(S)
+                ticks[row, :OBS_SIZE] = S[OBS:]
+                ticks[row, OBS_SIZE] = theta3_ref + theta3_rate_ref * (t - t_ref)
+                ticks[row, OBS_SIZE + 1] = theta3_rate_ref
+                row += 1
+        if k % servo_every == 0:
+            T, lim = m[SERVO_PERIOD], m[VOLTAGE_LIMIT]
+            S[XW + 4], S[INT_W] = wheel_rate_voltage(w1, S[XW + 2], S[INT_W], m[RATE_KP], m[RATE_KI], T, lim)
+            S[XW + 5], S[INT_W + 1] = wheel_rate_voltage(w2, S[XW + 3], S[INT_W + 1], m[RATE_KP], m[RATE_KI], T, lim)
+            ref = theta3_ref + theta3_rate_ref * (k * dt - t_ref)
             rate = theta3_rate_ref
-            if not m.lo <= ref <= m.hi:
-                ref, rate = min(max(ref, m.lo), m.hi), 0.0
-            xa[ARM_VOLTAGE], S[INT_A] = joint_voltage(ref, rate, xa[ARM_ANGLE], xa[ARM_RATE], S[INT_A], m.kp, m.ki,
-                                                      m.kd, T, lim)
+            if not lo <= ref <= hi:
+                ref, rate = min(max(ref, lo), hi), 0.0
+            S[A + ARM_VOLTAGE], S[INT_A] = joint_voltage(ref, rate, S[A + ARM_ANGLE], S[A + ARM_RATE], S[INT_A], m[KP],
+                                                         m[KI], m[KD], T, lim)
         # Energy and wheel angles over the step, from its start state.
-        d1, d2 = _dot(m.Psi_theta[0], xw), _dot(m.Psi_theta[1], xw)
+        d1, d2 = _dot(m, PSI_THETA, S, XW), _dot(m, PSI_THETA + 6, S, XW)
         S[THETA] += d1
         S[THETA + 1] += d2
-        S[WORK] += xw[4] * _dot(m.Psi_charge[0], xw) + xw[5] * _dot(m.Psi_charge[1], xw)
-        S[JOULE] += _quadratic(m.W_w[0], xw)
-        S[FRICTION] += _quadratic(m.W_w[1], xw)
+        S[WORK] += S[XW + 4] * _dot(m, PSI_CHARGE, S, XW) + S[XW + 5] * _dot(m, PSI_CHARGE + 6, S, XW)
+        S[JOULE] += _quadratic(m, W_W, S, XW)
+        S[FRICTION] += _quadratic(m, W_W + 36, S, XW)
         # Pose: the arc of this step's increments from its start heading; the heading from the wheel angles.
-        S[POSE], S[POSE + 1], _ = arc_step(S[POSE], S[POSE + 1], S[POSE + 2], d1, d2, m.wheel_radius, m.track)
-        S[POSE + 2] = m.phi0 - (m.wheel_radius / m.track) * (S[THETA] - S[THETA + 1])
-        for i in range(6):
-            new[i] = _dot(m.Phi_w[i], xw)
-        xw[:] = new
+        S[POSE], S[POSE + 1], _ = arc_step(S[POSE], S[POSE + 1], S[POSE + 2], d1, d2, r, b)
+        S[POSE + 2] = m[PHI0] - (r / b) * (S[THETA] - S[THETA + 1])
+        _transition(m, PHI_W, S, XW)
         # Arm: free, or held by the stop it starts on when the net torque and the rate push outward.
         held = 0
-        th = xa[ARM_ANGLE]
-        if th == m.hi or th == m.lo:
-            outward = 1.0 if th == m.hi else -1.0
-            torque = m.k_arm * xa[ARM_CURRENT] + xa[ARM_GRAVITY]
-            if outward * torque >= 0.0 and outward * xa[ARM_RATE] >= 0.0:
+        th = S[A + ARM_ANGLE]
+        if th == hi or th == lo:
+            outward = 1.0 if th == hi else -1.0
+            torque = m[K_ARM] * S[A + ARM_CURRENT] + S[A + ARM_GRAVITY]
+            if outward * torque >= 0.0 and outward * S[A + ARM_RATE] >= 0.0:
                 held = 1
-        S[WORK] += xa[ARM_VOLTAGE] * _dot(m.psi_a[held], xa)
-        S[JOULE] += _quadratic(m.W_a[held], xa)
-        for i in range(6):
-            new[i] = _dot(m.Phi_a[held, i], xa)
-        xa[:] = new
-        th = xa[ARM_ANGLE]
-        if not m.lo <= th <= m.hi:  # inelastic hard stop: θ3 onto the limit, an outward rate to zero
-            rate = xa[ARM_RATE]
-            before = 0.5 * m.inertia_arm * rate * rate + arm_potential_energy(th, m.arm_mass, m.arm_length)
-            limit = m.hi if th > m.hi else m.lo
+        S[WORK] += S[A + ARM_VOLTAGE] * _dot(m, PSI_A + 6 * held, S, A)
+        S[JOULE] += _quadratic(m, W_A + 36 * held, S, A)
+        _transition(m, PHI_A + 36 * held, S, A)
+        th = S[A + ARM_ANGLE]
+        if not lo <= th <= hi:  # inelastic hard stop: θ3 onto the limit, an outward rate to zero
+            rate = S[A + ARM_RATE]
+            before = 0.5 * inertia * rate * rate + arm_potential_energy(th, mass, length)
+            limit = hi if th > hi else lo
             if (th - limit) * rate > 0.0:
                 rate = 0.0
-            xa[ARM_ANGLE], xa[ARM_RATE] = limit, rate
-            S[STOP] += before - 0.5 * m.inertia_arm * rate * rate - arm_potential_energy(limit, m.arm_mass,
-                                                                                           m.arm_length)
+            S[A + ARM_ANGLE], S[A + ARM_RATE] = limit, rate
+            S[STOP] += before - 0.5 * inertia * rate * rate - arm_potential_energy(limit, mass, length)
             th = limit
-        xa[ARM_GRAVITY] = gravity_torque(th, m.arm_mass, m.arm_length)
-        xa[ARM_GRAVITY_RATE] = gravity_torque_rate(th, xa[ARM_RATE], m.arm_mass, m.arm_length)
+        S[A + ARM_GRAVITY] = gravity_torque(th, mass, length)
+        S[A + ARM_GRAVITY_RATE] = gravity_torque_rate(th, S[A + ARM_RATE], mass, length)
         S[STEP] = k + 1
+    _observe(S)
+    return sane(S[POSE], S[POSE + 1], S[POSE + 2], S[XA + ARM_ANGLE])
+
+
+@kernel
+def _observe(S: Array) -> None:
+    """Write the observation block S[OBS:] from the state."""
+    o = S[OBS:OBS + OBS_SIZE]
+    o[0:3] = S[POSE:POSE + 3]
+    o[3:5] = S[THETA:THETA + 2]
+    o[5:7] = S[XW + 2:XW + 4]
+    o[7], o[8] = S[XA + ARM_ANGLE], S[XA + ARM_RATE]
+    o[9], o[10], o[11] = S[XW + 4], S[XW + 5], S[XA + ARM_VOLTAGE]
+
+
+@lru_cache(maxsize=16)
+def _maps(platform: Platform, motors: Motors, arm: Arm, dt: float) -> Array:
+    """The maps vector of a platform (φ0 left 0): matrix exponentials, so cached — a sweep's trials share
+    their platform and would otherwise recompute them every trial. Read-only."""
+    wheel = exact_step(wheel_system(platform, motors), dt, wheel_loss_weights(platform, motors))
+    free = exact_step(arm_system(arm, motors), dt, [arm_loss_weight(motors)])
+    held = exact_step(locked_arm_system(arm, motors), dt, [arm_loss_weight(motors)])
+    m = np.concatenate([
+        wheel.transition.ravel(), wheel.integral[WHEEL_RATES].ravel(), wheel.integral[WHEEL_CURRENTS].ravel(),
+        wheel.quadratic.ravel(), free.transition.ravel(), held.transition.ravel(), free.integral[ARM_CURRENT],
+        held.integral[ARM_CURRENT], free.quadratic[0].ravel(), held.quadratic[0].ravel(), np.zeros(MAPS_SIZE - 288),
+    ])
+    lo, hi = (math.radians(a) for a in arm.limits_deg)
+    m[SERVO_EVERY:PHI0 + 1] = (
+        round(1.0 / (motors.servo_rate_hz * dt)), 1.0 / motors.servo_rate_hz, dt, motors.voltage_limit, motors.rate_kp,
+        motors.rate_ki, arm.kp, arm.ki, arm.kd, lo, hi, arm.gear_ratio * motors.torque_constant,
+        arm_inertia(arm, motors), arm.mass, arm.length, platform.wheel_radius, platform.track, 0.0,
+    )
+    m.setflags(write=False)
+    return m
+
+
+_NO_PLAN = np.zeros(0)
+_NO_PLAN.setflags(write=False)  # as a plan's coefficients are (one compiled signature)
+_NO_TICKS = np.zeros((0, OBS_SIZE + 2))
 
 
 class BuiltinPlant:
@@ -217,51 +262,26 @@ class BuiltinPlant:
             raise ValueError(f"theta3_0 = {theta3_0} rad is outside the joint limits {arm.limits_deg} deg")
         self._platform, self._motors, self._arm = platform, motors, arm
         pose0 = np.array(pose0, dtype=float).reshape(3)
-        wheel = exact_step(wheel_system(platform, motors), dt, wheel_loss_weights(platform, motors))
-        free = exact_step(arm_system(arm, motors), dt, [arm_loss_weight(motors)])
-        held = exact_step(locked_arm_system(arm, motors), dt, [arm_loss_weight(motors)])
-        self._maps = _Maps(
-            Phi_w=wheel.transition,
-            Psi_theta=np.ascontiguousarray(wheel.integral[WHEEL_RATES]),
-            Psi_charge=np.ascontiguousarray(wheel.integral[WHEEL_CURRENTS]),
-            W_w=wheel.quadratic,
-            Phi_a=np.stack([free.transition, held.transition]),
-            psi_a=np.stack([free.integral[ARM_CURRENT], held.integral[ARM_CURRENT]]),
-            W_a=np.stack([free.quadratic[0], held.quadratic[0]]),
-            servo_every=round(ratio),
-            servo_period=1.0 / motors.servo_rate_hz,
-            dt=float(dt),
-            voltage_limit=motors.voltage_limit,
-            rate_kp=motors.rate_kp,
-            rate_ki=motors.rate_ki,
-            kp=arm.kp,
-            ki=arm.ki,
-            kd=arm.kd,
-            lo=lo,
-            hi=hi,
-            k_arm=arm.gear_ratio * motors.torque_constant,
-            inertia_arm=arm_inertia(arm, motors),
-            arm_mass=arm.mass,
-            arm_length=arm.length,
-            wheel_radius=platform.wheel_radius,
-            track=platform.track,
-            phi0=float(pose0[2]),
-        )
+        self._maps = _maps(platform, motors, arm, float(dt)).copy()
+        self._maps[PHI0] = pose0[2]
         self._S = np.zeros(STATE_SIZE)
         self._S[XA + ARM_ANGLE] = theta3_0
         self._S[XA + ARM_GRAVITY] = gravity_torque(theta3_0, arm.mass, arm.length)
         self._S[POSE:POSE + 3] = pose0
+        _observe(self._S)
         self._theta3_0 = float(theta3_0)
 
     # ------------------------------------------------------------ stepping
 
     def advance(self, n: int, wheel_rate_cmd: ArrayLike, theta3_ref: float, theta3_rate_ref: float,
-                t_ref: float) -> None:
-        """Advance n steps of dt. Commands: wheel rates (2,) rad/s, held; the arm reference
-        θ3_r(t) = theta3_ref + theta3_rate_ref·(t − t_ref) (rad, rad/s, s). The drives sample them at servo instants."""
+                t_ref: float, plan: Quintic | None = None, every: int = 0, ticks: Array | None = None) -> bool:
+        """Advance n steps of dt (the ``Plant`` protocol): wheel rates (2,) rad/s held, the arm reference
+        θ3_r(t) = theta3_ref + theta3_rate_ref·(t − t_ref) (rad, rad/s, s), resampled from ``plan`` at every
+        ``every``-th step after the first, where ``ticks`` rows receive the observation and the reference."""
         w1, w2 = wheel_rate_cmd
-        _advance(self._S, self._maps, int(n), float(w1), float(w2), float(theta3_ref), float(theta3_rate_ref),
-                 float(t_ref))
+        return _advance(self._S, self._maps, int(n), float(w1), float(w2), float(theta3_ref), float(theta3_rate_ref),
+                        float(t_ref), _NO_PLAN if plan is None else plan.coefficients, int(every),
+                        _NO_TICKS if ticks is None else ticks)
 
     def step(self, wheel_rate_cmd: ArrayLike, theta3_ref: float, theta3_rate_ref: float) -> None:
         """Advance one dt with θ3_r = ``theta3_ref`` held at this step (``advance`` of one step)."""
@@ -269,10 +289,14 @@ class BuiltinPlant:
 
     # ------------------------------------------------------------ state (copies)
 
+    def observe(self) -> Array:
+        """(OBS_SIZE,) pose, wheel angles and rates, θ3 and its rate, voltages (``ncsm.plant.interface.OBS_*``)."""
+        return self._S[OBS:].copy()
+
     @property
     def dt(self) -> float:
         """Physics step (s)."""
-        return self._maps.dt
+        return float(self._maps[DT])
 
     @property
     def steps(self) -> int:
@@ -282,7 +306,7 @@ class BuiltinPlant:
     @property
     def t(self) -> float:
         """Simulated time (s)."""
-        return self.steps * self._maps.dt
+        return self.steps * self._maps[DT]
 
     @property
     def pose(self) -> Array:
@@ -333,7 +357,7 @@ class BuiltinPlant:
             resistive_loss=float(S[JOULE]),
             friction_loss=float(S[FRICTION]),
             stop_loss=float(S[STOP]),
-            kinetic=float(cart_kinetic_energy(self.wheel_rates, p, m)) + 0.5 * self._maps.inertia_arm * self.theta3_rate**2,
+            kinetic=float(cart_kinetic_energy(self.wheel_rates, p, m)) + 0.5 * self._maps[INERTIA_ARM] * self.theta3_rate**2,
             magnetic=float(magnetic_energy(self.currents, m)),
             potential=arm_potential_energy(self.theta3, a.mass, a.length) - arm_potential_energy(self._theta3_0, a.mass,
                                                                                                    a.length),

@@ -13,7 +13,27 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ncsm.jit import kernel
+from ncsm.trajectory import Quintic
+
 Array = NDArray[np.float64]
+
+# Layout of ``Plant.observe()``: the state the simulation loop reads at each event, in one array.
+OBS_POSE = slice(0, 3)  # x, y, φ of K in W (m, m, rad)
+OBS_WHEEL_ANGLES = slice(3, 5)  # θ1, θ2 (rad)
+OBS_WHEEL_RATES = slice(5, 7)  # θ̇1, θ̇2 (rad/s)
+OBS_THETA3 = 7  # rad
+OBS_THETA3_RATE = 8  # rad/s
+OBS_VOLTAGES = slice(9, 12)  # left, right, arm (V)
+OBS_SIZE = 12
+
+DIVERGED_M = 1e6  # m: a cart this far out (or a non-finite state) means the integration has blown up
+
+
+@kernel
+def sane(x: float, y: float, phi: float, theta3: float) -> bool:
+    """Whether a plant state is finite and within DIVERGED_M of the origin (NaN fails every comparison)."""
+    return abs(x) + abs(y) < DIVERGED_M and abs(phi) + abs(theta3) < DIVERGED_M
 
 
 @dataclass(frozen=True)
@@ -117,10 +137,22 @@ class Plant(Protocol):
         """(3,) the arm's true tip A in W (m), by the plant's own kinematics."""
         ...
 
+    def observe(self) -> Array:
+        """(OBS_SIZE,) pose, wheel angles and rates, θ3 and its rate, voltages (layout OBS_*), a fresh array."""
+        ...
+
     def advance(self, n: int, wheel_rate_cmd: ArrayLike, theta3_ref: float, theta3_rate_ref: float,
-                t_ref: float) -> None:
+                t_ref: float, plan: Quintic | None = None, every: int = 0, ticks: Array | None = None) -> bool:
         """Advance n steps of dt with held wheel-rate set points (2,) rad/s and the arm reference
-        θ3_r(t) = theta3_ref + theta3_rate_ref·(t − t_ref) (rad, rad/s, s), sampled by the drives at servo instants."""
+        θ3_r(t) = theta3_ref + theta3_rate_ref·(t − t_ref) (rad, rad/s, s), sampled by the drives at servo
+        instants.
+
+        With ``every`` > 0, at every step k after the first with k % every == 0 (a control tick inside the
+        window) the reference is first re-anchored to ``plan`` at that instant (if given), and the next row
+        of ``ticks`` (if given; shape (·, OBS_SIZE + 2)) receives the observation there and the reference
+        (θ3_r, θ̇3_r). That is a controller holding its command (``ncsm.control.interface.Command``), run
+        without leaving the plant. Returns False once the state is no longer ``sane`` (the physics blew up).
+        """
         ...
 
     def step(self, wheel_rate_cmd: ArrayLike, theta3_ref: float, theta3_rate_ref: float) -> None:

@@ -43,9 +43,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from ncsm.errors import NcsmError
 from ncsm.plant.drives import joint_voltage, wheel_rate_voltage
-from ncsm.plant.interface import Array, EnergyLedger
+from ncsm.plant.interface import OBS_SIZE, Array, EnergyLedger, sane
 from ncsm.plant.mjcf import ARM_JOINT, CART, LINK_GROUP, MOTORS, WHEEL_JOINTS, build_mjcf, camera_name
 from ncsm.scenario import Scenario
+from ncsm.trajectory import Quintic
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -139,12 +140,30 @@ class MujocoPlant:
 
     # ------------------------------------------------------------ stepping
 
+    def observe(self) -> Array:
+        """(OBS_SIZE,) pose, wheel angles and rates, θ3 and its rate, voltages (``ncsm.plant.interface.OBS_*``)."""
+        return np.concatenate([self.pose, self.wheel_angles, self.wheel_rates, [self.theta3, self.theta3_rate],
+                               self.voltages])
+
     def advance(self, n: int, wheel_rate_cmd: ArrayLike, theta3_ref: float, theta3_rate_ref: float,
-                t_ref: float) -> None:
-        """Advance n steps of dt under held wheel-rate commands (2,) rad/s and the arm reference
-        θ3_r(t) = theta3_ref + theta3_rate_ref·(t − t_ref) (rad, rad/s, s), as ``BuiltinPlant.advance``."""
+                t_ref: float, plan: Quintic | None = None, every: int = 0, ticks: Array | None = None) -> bool:
+        """Advance n steps of dt as ``BuiltinPlant.advance`` (the ``Plant`` protocol); False once the state is
+        no longer sane."""
+        k0, row = self._step_count, 0
         for _ in range(int(n)):
+            k = self._step_count
+            if every > 0 and k != k0 and k % every == 0:  # a tick inside the window: resample, observe
+                t = self.t
+                if plan is not None:
+                    theta3_ref, theta3_rate_ref, _ = plan.evaluate(t)
+                    t_ref = t
+                if ticks is not None and row < len(ticks):
+                    ticks[row, :OBS_SIZE] = self.observe()
+                    ticks[row, OBS_SIZE:] = theta3_ref + theta3_rate_ref * (t - t_ref), theta3_rate_ref
+                    row += 1
             self.step(wheel_rate_cmd, theta3_ref + theta3_rate_ref * (self.t - t_ref), theta3_rate_ref)
+        x, y, phi = self.pose
+        return sane(float(x), float(y), float(phi), self.theta3)
 
     def step(self, wheel_rate_cmd: ArrayLike, theta3_ref: float, theta3_rate_ref: float) -> None:
         """Advance one dt. Commands: wheel rates (2,) rad/s; arm θ3_r (rad) and θ̇3_r (rad/s).

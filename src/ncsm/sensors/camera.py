@@ -15,7 +15,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -56,36 +55,38 @@ def to_camera_frame(cam: CameraModel, p_K: ArrayLike) -> Array:
     return (np.asarray(p_K, dtype=float) - cam.p_KO) @ cam.R_KC
 
 
-class CameraArrays(NamedTuple):
-    """Several cameras' ``CameraModel`` fields stacked, for the compiled kernels (J cameras)."""
+# Layout of a camera table row (``camera_table``): the fields of a ``CameraModel`` as floats, one row per
+# camera, for the compiled kernels (one array argument instead of six per camera).
+CAM_R = 0  # 9 entries: R_KC, row-major
+CAM_P = 9  # 3 entries: p_KO (m)
+CAM_F = 12  # focal length (px)
+CAM_C = 13  # 2 entries: principal point (px)
+CAM_RES = 15  # 2 entries: width, height (px)
+CAM_DIST = 17  # 2 entries: k1, k2
+CAM_SIZE = 19
 
-    R_KC: Array  # (J, 3, 3)
-    p_KO: Array  # (J, 3)
-    focal_px: Array  # (J,)
-    principal_px: Array  # (J, 2)
-    resolution: Array  # (J, 2) width, height
-    distortion: Array  # (J, 2) k1, k2
 
-
-def camera_arrays(cams: Sequence[CameraModel]) -> CameraArrays:
-    """The cameras as stacked arrays (fresh copies)."""
-    return CameraArrays(
-        R_KC=np.stack([np.asarray(c.R_KC, dtype=float) for c in cams]),
-        p_KO=np.stack([np.asarray(c.p_KO, dtype=float) for c in cams]),
-        focal_px=np.array([c.focal_px for c in cams], dtype=float),
-        principal_px=np.stack([np.asarray(c.principal_px, dtype=float) for c in cams]),
-        resolution=np.array([c.resolution for c in cams], dtype=float),
-        distortion=np.array([c.distortion for c in cams], dtype=float),
-    )
+def camera_table(cams: Sequence[CameraModel]) -> Array:
+    """(J, CAM_SIZE) the cameras' fields as rows (a fresh array)."""
+    table = np.empty((len(cams), CAM_SIZE))
+    for j, c in enumerate(cams):
+        table[j, CAM_R:CAM_R + 9] = np.asarray(c.R_KC, dtype=float).ravel()
+        table[j, CAM_P:CAM_P + 3] = c.p_KO
+        table[j, CAM_F] = c.focal_px
+        table[j, CAM_C:CAM_C + 2] = c.principal_px
+        table[j, CAM_RES:CAM_RES + 2] = c.resolution
+        table[j, CAM_DIST:CAM_DIST + 2] = c.distortion
+    return table
 
 
 @kernel
-def project_points(cams: CameraArrays, j: int, P: Array) -> tuple[Array, NDArray[np.bool_]]:
-    """Camera j's pixel coordinates (n, 2) of cart-frame points P (n, 3) and whether each is detected
-    (``project``)."""
-    R, p, f = cams.R_KC[j], cams.p_KO[j], cams.focal_px[j]
-    k1, k2 = cams.distortion[j, 0], cams.distortion[j, 1]
-    W, H = cams.resolution[j, 0], cams.resolution[j, 1]
+def project_points(cams: Array, j: int, P: Array) -> tuple[Array, NDArray[np.bool_]]:
+    """Camera j's (a row of a ``camera_table``) pixel coordinates (n, 2) of cart-frame points P (n, 3) and
+    whether each is detected (``project``)."""
+    cam = cams[j]
+    R, p, f = cam[CAM_R:CAM_R + 9].reshape(3, 3), cam[CAM_P:CAM_P + 3], cam[CAM_F]
+    k1, k2 = cam[CAM_DIST], cam[CAM_DIST + 1]
+    W, H = cam[CAM_RES], cam[CAM_RES + 1]
     uv = np.empty((P.shape[0], 2))
     seen = np.zeros(P.shape[0], dtype=np.bool_)
     for n in range(P.shape[0]):
@@ -99,8 +100,8 @@ def project_points(cams: CameraArrays, j: int, P: Array) -> tuple[Array, NDArray
         xn, yn = X / Z, Y / Z
         rho2 = xn * xn + yn * yn
         dist = 1.0 + k1 * rho2 + k2 * rho2 * rho2
-        uv[n, 0] = cams.principal_px[j, 0] + f * dist * xn
-        uv[n, 1] = cams.principal_px[j, 1] + f * dist * yn
+        uv[n, 0] = cam[CAM_C] + f * dist * xn
+        uv[n, 1] = cam[CAM_C + 1] + f * dist * yn
         seen[n] = -0.5 <= uv[n, 0] <= W - 0.5 and -0.5 <= uv[n, 1] <= H - 0.5
     return uv, seen
 
@@ -114,7 +115,7 @@ def project(cam: CameraModel, p_K: ArrayLike) -> tuple[Array, NDArray[np.bool_]]
     behind the camera) so callers can plot or debug them.
     """
     P = np.asarray(p_K, dtype=float)
-    uv, seen = project_points(camera_arrays([cam]), 0, np.ascontiguousarray(P.reshape(-1, 3)))
+    uv, seen = project_points(camera_table([cam]), 0, np.ascontiguousarray(P.reshape(-1, 3)))
     return uv.reshape(*P.shape[:-1], 2), seen.reshape(P.shape[:-1])
 
 

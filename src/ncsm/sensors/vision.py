@@ -23,7 +23,7 @@ from ncsm.geometry import world_to_cart_point
 from ncsm.jit import kernel
 from ncsm.kinematics import link_points
 from ncsm.scenario import Arm, Camera, Target, Vision
-from ncsm.sensors.camera import CameraArrays, CameraModel, camera_arrays, project_points
+from ncsm.sensors.camera import CameraModel, camera_table, project_points
 
 
 @dataclass(frozen=True)
@@ -48,6 +48,11 @@ class VisualSample:
     cues_uv: np.ndarray
     target_uv: np.ndarray
     encoders: Encoders
+
+    @property
+    def sees_target(self) -> bool:
+        """Whether B was detected in every camera (a sum is NaN as soon as one coordinate is)."""
+        return math.isfinite(float(self.target_uv.sum()))
 
 
 class Imager(Protocol):
@@ -76,9 +81,10 @@ def _corrupt(uv: np.ndarray, seen: np.ndarray, noise: np.ndarray, draw: np.ndarr
 
 
 @kernel
-def _image(cams: CameraArrays, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Noise-free pixel coordinates (J, n, 2) and detection mask (J, n) of points P (n, 3) in K."""
-    J = cams.focal_px.shape[0]
+def _image(cams: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Noise-free pixel coordinates (J, n, 2) and detection mask (J, n) of points P (n, 3) in K for the
+    cameras of a ``camera_table``."""
+    J = cams.shape[0]
     uv = np.empty((J, P.shape[0], 2))
     seen = np.empty((J, P.shape[0]), dtype=np.bool_)
     for j in range(J):
@@ -86,14 +92,41 @@ def _image(cams: CameraArrays, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return uv, seen
 
 
+class NoiseBlocks:
+    """Standard normal and uniform draws from a generator, drawn a block at a time and handed out in order
+    (a generator call per frame would cost more than the frame). Deterministic for a seed: each block is
+    refilled by one call when it runs out."""
+
+    BLOCK = 4096
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self._rng = rng
+        self._normal = rng.standard_normal(self.BLOCK)
+        self._uniform = rng.random(self.BLOCK)
+        self._i = self._j = 0
+
+    def take(self, n_normal: int, n_uniform: int) -> tuple[np.ndarray, np.ndarray]:
+        """The next n_normal standard normals and n_uniform uniforms on [0, 1) (views)."""
+        if self._i + n_normal > len(self._normal):
+            self._normal = self._rng.standard_normal(max(self.BLOCK, n_normal))
+            self._i = 0
+        if self._j + n_uniform > len(self._uniform):
+            self._uniform = self._rng.random(max(self.BLOCK, n_uniform))
+            self._j = 0
+        z, u = self._normal[self._i:self._i + n_normal], self._uniform[self._j:self._j + n_uniform]
+        self._i += n_normal
+        self._j += n_uniform
+        return z, u
+
+
 class IdealImager:
     """Exact pinhole projection of the true points + Gaussian centroid noise + dropout."""
 
     def __init__(self, cameras: tuple[Camera, ...], vision: Vision, rng: np.random.Generator) -> None:
-        self._cams = camera_arrays([CameraModel.from_config(c) for c in cameras])
+        self._cams = camera_table([CameraModel.from_config(c) for c in cameras])
         self._noise = vision.noise_px
         self._dropout = vision.dropout
-        self._rng = rng
+        self._draws = NoiseBlocks(rng)
 
     def image(self, p_K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Noise-free pixel coordinates (n_cameras, ..., 2) and detection mask of cart-frame points."""
@@ -103,18 +136,34 @@ class IdealImager:
         return uv.reshape(J, *P.shape[:-1], 2), seen.reshape(J, *P.shape[:-1])
 
     def measure(self, cues_K: np.ndarray, B_K: np.ndarray, normal_K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        P = np.empty((len(cues_K) + 1, 3))
-        P[:-1], P[-1] = cues_K, B_K
-        uv, seen = _image(self._cams, P)
-        # Fixed draw order (cue noise, cue dropout, target noise, target dropout; whole arrays) keeps runs
-        # reproducible.
-        J, M = uv.shape[0], len(cues_K)
-        rng = self._rng
-        cues = _corrupt(uv[:, :M], seen[:, :M], rng.standard_normal((J, M, 2)), rng.random((J, M)), self._noise,
-                        self._dropout)
-        target = _corrupt(uv[:, M:], seen[:, M:], rng.standard_normal((J, 1, 2)), rng.random((J, 1)), self._noise,
-                          self._dropout)
-        return cues, target[:, 0]
+        J, M = self._cams.shape[0], len(cues_K)
+        z, u = self._draws.take(2 * J * (M + 1), J * (M + 1))  # noise, then dropout draws, per camera and point
+        out = _measure(self._cams, cues_K, B_K, z, u, self._noise, self._dropout)
+        return out[:, :M], out[:, M]
+
+
+@kernel
+def _measure(cams: np.ndarray, cues_K: np.ndarray, B_K: np.ndarray, z: np.ndarray, u: np.ndarray, sigma: float,
+             dropout: float) -> np.ndarray:
+    """``IdealImager.measure`` with its draws given (z: 2 standard normals, u: 1 uniform per camera and
+    point): the images (J, M + 1, 2) of the cues and then B, σ·z added, NaN where not seen or dropped."""
+    J, M = cams.shape[0], cues_K.shape[0]
+    P = np.empty((M + 1, 3))
+    P[:M], P[M] = cues_K, B_K
+    uv, seen = _image(cams, P)
+    return _corrupt(uv, seen, z.reshape(J, M + 1, 2), u.reshape(J, M + 1), sigma, dropout)
+
+
+@kernel
+def _scene(pose: np.ndarray, theta3: float, pivot: np.ndarray, cues_L: np.ndarray, B_W: np.ndarray,
+           normal_W: np.ndarray) -> np.ndarray:
+    """What the cameras see, in K, as rows (M + 2, 3): the cue centres, B and the surface normal."""
+    M = cues_L.shape[0]
+    out = np.empty((M + 2, 3))
+    out[:M] = link_points(theta3, pivot, cues_L)
+    out[M] = world_to_cart_point(pose[0], pose[1], pose[2], B_W)
+    out[M + 1] = world_to_cart_point(0.0, 0.0, pose[2], normal_W)
+    return out
 
 
 class VisionSensor:
@@ -131,35 +180,30 @@ class VisionSensor:
         self._dt = dt
         self._frame_period = 1.0 / vision.rate_hz
         self._frame = 0
+        self.next_capture_step = 0  # the physics step of the next frame: the first step at or after k/rate_hz
         self._queue: deque[tuple[int, VisualSample]] = deque()
-
-    def _next_capture_step(self) -> int:
-        """The physics step of the next frame: the first step at or after k/rate_hz."""
-        return math.ceil(self._frame * self._frame_period / self._dt - 1e-9)
 
     def capture_due(self, step: int) -> bool:
         """Whether a frame is taken at physics step ``step``."""
-        return step == self._next_capture_step()
+        return step == self.next_capture_step
 
+    @property
     def next_event_step(self) -> int:
         """The next physics step at which a frame is taken or a sample is delivered (the loop may jump there)."""
-        delivery = self._queue[0][0] if self._queue else math.inf
-        return int(min(self._next_capture_step(), delivery))
+        return min(self.next_capture_step, self._queue[0][0]) if self._queue else self.next_capture_step
 
     def capture(self, step: int, pose: np.ndarray, wheel_angles: np.ndarray, theta3: float) -> None:
         """Take the frame of physics step ``step`` from the true state and queue it."""
         t = step * self._dt
-        cues_K = link_points(float(theta3), self._pivot, self._cues_L)
-        x, y, phi = pose
-        B_K = world_to_cart_point(x, y, phi, self._target_W)
-        normal_K = world_to_cart_point(0.0, 0.0, phi, self._normal_W)
-        cues_uv, target_uv = self._imager.measure(cues_K, B_K, normal_K)
-        enc = Encoders(t=t, wheel_angles=np.array(wheel_angles, dtype=float), theta3=float(theta3))
+        scene = _scene(pose, float(theta3), self._pivot, self._cues_L, self._target_W, self._normal_W)
+        cues_uv, target_uv = self._imager.measure(scene[:-2], scene[-2], scene[-1])
+        enc = Encoders(t=t, wheel_angles=np.array(wheel_angles, dtype=float), theta3=float(theta3))  # a copy
         sample = VisualSample(
             t_taken=t, t_delivered=t + self._latency_steps * self._dt, cues_uv=cues_uv, target_uv=target_uv, encoders=enc
         )
         self._queue.append((step + self._latency_steps, sample))
         self._frame += 1
+        self.next_capture_step = math.ceil(self._frame * self._frame_period / self._dt - 1e-9)
 
     def deliver(self, step: int) -> list[VisualSample]:
         """Samples whose processing finishes at or before physics step ``step``, oldest first."""

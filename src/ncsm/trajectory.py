@@ -8,7 +8,23 @@ and its acceleration stay continuous through every upgrade.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ncsm.jit import kernel
+
+
+@kernel
+def quintic_at(c: NDArray[np.float64], t: float) -> tuple[float, float, float]:
+    """(θ, θ̇, θ̈) at time t of the plan with coefficients c = (t0, T, a0, …, a5), clamped to [t0, t0 + T]."""
+    tau = min(max(t - c[0], 0.0), c[1])
+    a0, a1, a2, a3, a4, a5 = c[2], c[3], c[4], c[5], c[6], c[7]
+    q = a0 + tau * (a1 + tau * (a2 + tau * (a3 + tau * (a4 + tau * a5))))
+    v = a1 + tau * (2 * a2 + tau * (3 * a3 + tau * (4 * a4 + tau * 5 * a5)))
+    acc = 2 * a2 + tau * (6 * a3 + tau * (12 * a4 + tau * 20 * a5))
+    return q, v, acc
 
 
 @dataclass(frozen=True)
@@ -18,6 +34,12 @@ class Quintic:
     t0: float
     T: float
     a: tuple[float, float, float, float, float, float]
+    coefficients: NDArray[np.float64] = field(init=False, repr=False, compare=False)  # (t0, T, a0, …, a5)
+
+    def __post_init__(self) -> None:
+        c = np.array([self.t0, self.T, *self.a], dtype=float)
+        c.setflags(write=False)
+        object.__setattr__(self, "coefficients", c)
 
     @classmethod
     def between(cls, t0: float, T: float, q0: float, v0: float, acc0: float, q1: float) -> Quintic:
@@ -34,12 +56,7 @@ class Quintic:
 
     def evaluate(self, t: float) -> tuple[float, float, float]:
         """(θ, θ̇, θ̈) at time t (clamped to the plan's interval)."""
-        tau = min(max(t - self.t0, 0.0), self.T)
-        a0, a1, a2, a3, a4, a5 = self.a
-        q = a0 + tau * (a1 + tau * (a2 + tau * (a3 + tau * (a4 + tau * a5))))
-        v = a1 + tau * (2 * a2 + tau * (3 * a3 + tau * (4 * a4 + tau * 5 * a5)))
-        acc = 2 * a2 + tau * (6 * a3 + tau * (12 * a4 + tau * 20 * a5))
-        return q, v, acc
+        return quintic_at(self.coefficients, t)
 
     def done(self, t: float) -> bool:
         return t >= self.t0 + self.T
