@@ -30,7 +30,20 @@ from ncsm.control import make_controller
 from ncsm.control.interface import Command, Controller
 from ncsm.errors import EstimationError, NcsmError
 from ncsm.plant import Plant, make_plant
-from ncsm.plant.interface import DIVERGED_M, OBS_POSE, OBS_SIZE, OBS_THETA3, OBS_VOLTAGES, OBS_WHEEL_ANGLES, OBS_WHEEL_RATES
+from ncsm.plant.interface import (
+    DIVERGED_M,
+    OBS_POSE,
+    OBS_SIZE,
+    OBS_THETA3,
+    OBS_VOLTAGES,
+    OBS_WHEEL_ANGLES,
+    OBS_WHEEL_RATES,
+    TICK_OBS,
+    TICK_RATE_REF,
+    TICK_REF,
+    TICK_SIZE,
+    TICK_T,
+)
 from ncsm.scenario import Scenario
 from ncsm.sensors.vision import Encoders, IdealImager, Imager, VisionSensor, VisualSample
 
@@ -99,41 +112,39 @@ def seed_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
 
 
 class _TickRecorder:
-    """The state at every control tick, in arrays that grow by doubling (no preallocation by duration)."""
+    """The state at every control tick, in arrays that grow by doubling (no preallocation by duration).
+
+    A row is a plant tick row (``ncsm.plant.interface.TICK_*``: time, observation, reference) and the
+    wheel-rate command (2), so the plant writes held ticks straight into it (``window``)."""
 
     def __init__(self) -> None:
-        # Columns: t, the plant's observation (OBS_* layout), wheel-rate command (2), θ3_r.
-        self._rows = np.empty((1024, 4 + OBS_SIZE))
+        self._rows = np.empty((1024, TICK_SIZE + 2))
         self.n = 0
 
-    def add(self, t: float, obs: np.ndarray, wheel_rates: tuple[float, float], theta3_ref: float) -> None:
-        if self.n == len(self._rows):
-            self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
-        row = self._rows[self.n]
-        row[0] = t
-        row[1:1 + OBS_SIZE] = obs
-        row[1 + OBS_SIZE], row[2 + OBS_SIZE] = wheel_rates
-        row[3 + OBS_SIZE] = theta3_ref
-        self.n += 1
-
-    def add_rows(self, t: np.ndarray, obs: np.ndarray, wheel_rates: tuple[float, float], theta3_ref: np.ndarray) -> None:
-        """Several ticks at once: times (k,), observations (k, OBS_SIZE), one command, θ3_r (k,)."""
-        k = len(t)
+    def window(self, k: int) -> np.ndarray:
+        """Room for the next k rows: a view the plant fills (its TICK_* columns); ``commit`` then adds them."""
         while self.n + k > len(self._rows):
             self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
-        rows = self._rows[self.n:self.n + k]
-        rows[:, 0] = t
-        rows[:, 1:1 + OBS_SIZE] = obs
-        rows[:, 1 + OBS_SIZE:3 + OBS_SIZE] = wheel_rates
-        rows[:, 3 + OBS_SIZE] = theta3_ref
+        return self._rows[self.n:self.n + k]
+
+    def commit(self, k: int, wheel_rates: tuple[float, float]) -> None:
+        """The k rows of the last ``window``, filled, under one wheel-rate command."""
+        self._rows[self.n:self.n + k, TICK_SIZE:] = wheel_rates
         self.n += k
+
+    def add(self, t: float, obs: np.ndarray, wheel_rates: tuple[float, float], theta3_ref: float) -> None:
+        row = self.window(1)[0]
+        row[TICK_T] = t
+        row[TICK_OBS:TICK_OBS + OBS_SIZE] = obs
+        row[TICK_REF] = theta3_ref
+        self.commit(1, wheel_rates)
 
     def columns(self) -> dict[str, np.ndarray]:
         r = self._rows[: self.n]
-        obs = r[:, 1:1 + OBS_SIZE]
-        return {"t": r[:, 0], "pose": obs[:, OBS_POSE], "wheel_rates": obs[:, OBS_WHEEL_RATES],
-                "wheel_rate_cmd": r[:, 1 + OBS_SIZE:3 + OBS_SIZE], "theta3": obs[:, OBS_THETA3],
-                "theta3_ref": r[:, 3 + OBS_SIZE], "voltages": obs[:, OBS_VOLTAGES]}
+        obs = r[:, TICK_OBS:TICK_OBS + OBS_SIZE]
+        return {"t": r[:, TICK_T], "pose": obs[:, OBS_POSE], "wheel_rates": obs[:, OBS_WHEEL_RATES],
+                "wheel_rate_cmd": r[:, TICK_SIZE:], "theta3": obs[:, OBS_THETA3], "theta3_ref": r[:, TICK_REF],
+                "voltages": obs[:, OBS_VOLTAGES]}
 
 
 ControllerInput = tuple[float, Encoders, list[VisualSample]]
@@ -166,7 +177,6 @@ class Simulation:
         self.samples: list[VisualSample] = []
         self.phases: list[tuple[float, str]] = []
         self._recorder = _TickRecorder()
-        self._tick_rows = np.empty((64, OBS_SIZE + 2))  # the plant's observations at held ticks, per window
         self._obs = self.plant.observe()
 
     @property
@@ -226,19 +236,17 @@ class Simulation:
                 end += ce
         target = min(end, self.vision.next_event_step, self.n_steps)
         n_ticks = (target - 1) // ce - step // ce if holding else 0  # ticks strictly inside the window
-        if len(self._tick_rows) < n_ticks:
-            self._tick_rows = np.empty((2 * n_ticks, OBS_SIZE + 2))
-        rows = self._tick_rows[:n_ticks]
+        rows = self._recorder.window(n_ticks)
         self.step = target
         if not self.plant.advance(target - step, cmd.wheel_rates, *self._ref, plan=cmd.plan if holding else None,
                                   every=ce if holding else 0, ticks=rows):
             raise PlantDivergedError(f"plant diverged before t = {self.t:.3f} s: its state is non-finite or beyond "
                                      f"{DIVERGED_M:g} m")
         if n_ticks:
-            t_ticks = (np.arange(n_ticks) + (step // ce + 1)) * (ce * dt)
-            self._recorder.add_rows(t_ticks, rows[:, :OBS_SIZE], cmd.wheel_rates, rows[:, OBS_SIZE])
+            self._recorder.commit(n_ticks, cmd.wheel_rates)
             if cmd.plan is not None:
-                self._ref = (float(rows[-1, OBS_SIZE]), float(rows[-1, OBS_SIZE + 1]), float(t_ticks[-1]))
+                last = rows[-1]
+                self._ref = (float(last[TICK_REF]), float(last[TICK_RATE_REF]), float(last[TICK_T]))
 
     def apply(self, cmd: Command) -> None:
         """The controller's answer to the last ``next_call``: held until the next call."""

@@ -25,7 +25,6 @@ from ncsm.csm.estimation import (
     NOT_IDENTIFIABLE,
     OK,
     _depth_state,
-    _moment_cost,
     _optical_axis,
     _solve,
     _uncentre,
@@ -33,7 +32,7 @@ from ncsm.csm.estimation import (
 )
 from ncsm.csm.model import srt
 from ncsm.csm.targeting import closest, signed_distance, trace_coefficients
-from ncsm.csm.weights import weights_by_proximity
+from ncsm.csm.weights import proximity_weight
 from ncsm.errors import EstimationError
 from ncsm.jit import kernel
 from ncsm.kinematics import link_points
@@ -74,36 +73,52 @@ def _add_sample(n: int, theta3: float, uv: Array, principal: Array, pivot: Array
 
 
 @kernel
-def _refit(M: Array, n_positive: Array, lo: Array, hi: Array, origin: Array, axes: Array, f0: Array,
-           reference: Array, u_start: Array, warm: bool):
-    """Every camera's flattened fit from its weighted moments M (J, 60): ``estimate_moments`` for J cameras
-    in one call, warm-started from the previous fits' flattening states u_start (J, 4).
+def _refit(Q: Array, counts: Array, theta3: Array, n: int, theta3_terminal: float, width: float, lo: Array,
+           hi: Array, origin: Array, f0: Array, reference: Array, pivot: Array, length: float, warm: bool,
+           C: Array, depth_ref: Array, u: Array, axes: Array, traces: Array) -> tuple[Array, Array]:
+    """Every camera's flattened fit from its first n per-sample moments Q (J, ·, 60), weighted toward
+    θ3_terminal (Gaussian of ``width`` rad, floor WEIGHT_FLOOR; uniform when NaN): ``estimate_moments``
+    for J cameras in one call, warm-started (if ``warm``) from the flattening states in u (J, 4) and on
+    the branches of ``axes`` (J, 3).
 
-    Returns status (J,), payload (J, 2), C (J, 6), Z_r (J,), the states u (J, 4) and Γ* (J,)."""
-    J = M.shape[0]
+    When every camera fits, C (J, 6), depth_ref (J,), u, axes and traces (J, 3, 2) are updated in place;
+    returns the status (J,) and error payload (J, 2) of each camera."""
+    J = Q.shape[0]
+    w = np.empty(n)
+    for i in range(n):
+        w[i] = 1.0 if np.isnan(theta3_terminal) else max(proximity_weight(theta3[i], theta3_terminal, width),
+                                                         WEIGHT_FLOOR)
     status = np.zeros(J, dtype=np.int64)
     payload = np.zeros((J, 2))
-    C = np.zeros((J, 6))
-    depth_ref, cost = np.zeros(J), np.zeros(J)
-    u = np.zeros((J, 4))
+    C_new, depth_new, u_new = np.zeros((J, 6)), np.zeros(J), np.zeros((J, 4))
     empty2, empty3 = np.zeros((0, 2)), np.zeros((0, 3))
     ref = reference - origin
     for j in range(J):
-        Mj = M[j].reshape(6, 10)
-        out = _solve(Mj, n_positive[j], lo[j], hi[j], axes[j], True, True, f0[j], ref, 1e-10, 100, empty3, empty2,
-                     empty3, 0, 1.0, u_start[j], warm)
+        M = np.zeros(60)
+        n_pos = 0
+        for i in range(n):
+            n_pos += counts[j, i]
+            for k in range(60):
+                M[k] += w[i] * Q[j, i, k]
+        Mj = M.reshape(6, 10)
+        out = _solve(Mj, n_pos, lo[j], hi[j], axes[j], True, True, f0[j], ref, 1e-10, 100, empty3, empty2, empty3, 0,
+                     1.0, u[j], warm)
         status[j] = out[0]
         payload[j] = out[1]
         if out[0] != OK:
             continue
-        Cc, N6, c, u[j] = out[2], out[3], out[4], out[10]
-        C[j], condition, _ = _uncentre(Cc, N6, c, origin)
+        Cc, N6, c, u_new[j] = out[2], out[3], out[4], out[10]
+        C_new[j], condition, _ = _uncentre(Cc, N6, c, origin)
         if not condition <= CONDITION_LIMIT:
             status[j], payload[j, 0] = NOT_IDENTIFIABLE, condition
             continue
-        cost[j] = _moment_cost(Mj, c, Cc, out[8], out[9])
-        depth_ref[j] = _depth_state(u[j], c, ref)[2]
-    return status, payload, C, depth_ref, u, cost
+        depth_new[j] = _depth_state(u_new[j], c, ref)[2]
+    if np.all(status == OK):
+        C[:], depth_ref[:], u[:] = C_new, depth_new, u_new
+        for j in range(J):
+            axes[j] = _optical_axis(C_new[j])
+        traces[:] = trace_coefficients(C_new, pivot, length)
+    return status, payload
 
 
 @kernel
@@ -197,13 +212,14 @@ class CameraSpaceEstimator:
         self._counts = np.empty((n_cam, 256), dtype=np.int64)  # detected cues
         self._lo = np.full((n_cam, 3), np.inf)
         self._hi = np.full((n_cam, 3), -np.inf)
-        # The current fits: C (n_cam, 6), Z_r (n_cam,) of the reference, its flattening state u (n_cam, 4) and
-        # the tip-image coefficients of the traces (n_cam, 3, 2); None before the first fit.
-        self._C: Array | None = None
+        # The current fits (``fit`` updates them in place): C (n_cam, 6), Z_r (n_cam,) of the reference, its
+        # flattening state u (n_cam, 4) and the tip-image coefficients of the traces (n_cam, 3, 2).
+        self._fitted = False
+        self._fit_C = np.zeros((n_cam, 6))
         self._depth_ref = np.zeros(n_cam)
         self._u = np.zeros((n_cam, 4))
         self._reference = np.zeros(3)
-        self._traces: Array | None = None
+        self._fit_traces = np.zeros((n_cam, 3, 2))
         # The branch of every fit: the nominal cameras' optical axes, then the previous fits'.
         self._axes = np.stack([np.asarray(cam.R_KC, dtype=float)[:, 2] for cam in belief.cameras])
         self.focal_px = np.array([cam.focal_px for cam in belief.cameras], dtype=float)  # f0, refined from data
@@ -215,7 +231,15 @@ class CameraSpaceEstimator:
     @property
     def C(self) -> np.ndarray | None:
         """(n_cam, 6) current C of every camera, or None before the first fit."""
-        return None if self._C is None else self._C.copy()
+        return self._fit_C.copy() if self._fitted else None
+
+    @property
+    def _C(self) -> Array | None:
+        return self._fit_C if self._fitted else None
+
+    @property
+    def _traces(self) -> Array | None:
+        return self._fit_traces if self._fitted else None
 
     def add(self, sample: VisualSample) -> None:
         """Store a sample's arm angle (encoder) and cue images."""
@@ -255,21 +279,16 @@ class CameraSpaceEstimator:
         Warm-started from the previous fits (their flattening states), which a refit after a few more
         samples barely moves. Raises EstimationError naming the camera that cannot be fitted."""
         ref = self._reference_at(theta3_terminal)
-        n = self._n
-        if theta3_terminal is None:
-            w = np.ones(n)
-        else:
-            w = np.maximum(weights_by_proximity(self._theta3[:n], theta3_terminal, self.width), WEIGHT_FLOOR)
-        M = np.matmul(w, self._Q[:, :n])  # (n_cam, 60): the weighted sum of the per-sample moments
-        status, payload, C, depth_ref, u, _ = _refit(M, self._counts[:, :n].sum(axis=1), self._lo,
-                                                     self._hi, self._origin, self._axes, self.focal_px, ref, self._u,
-                                                     self._C is not None)
+        arm = self.b.arm
+        status, payload = _refit(self._Q, self._counts, self._theta3, self._n,
+                                 math.nan if theta3_terminal is None else theta3_terminal, self.width, self._lo,
+                                 self._hi, self._origin, self.focal_px, ref, arm.pivot, arm.length, self._fitted,
+                                 self._fit_C, self._depth_ref, self._u, self._axes, self._fit_traces)
         for c in range(len(status)):
             if status[c] != OK:
                 raise EstimationError(f"camera {self.b.camera_names[c]}: " + _MESSAGES[status[c]].format(*payload[c]))
-        self._C, self._depth_ref, self._u, self._reference = C, depth_ref, u, ref
-        self._axes = np.stack([_optical_axis(Cj) for Cj in C])
-        self._traces = trace_coefficients(C, self.b.arm.pivot, self.b.arm.length)
+        self._fitted = True
+        self._reference = ref
 
     def calibrate_focal(self, theta3_terminal: float | None) -> None:
         """Replace each camera's f0 by the focal length the samples' perspective implies (``estimate_focal``).
@@ -332,4 +351,4 @@ class CameraSpaceEstimator:
 
     def reach(self, p_KB: np.ndarray) -> float:
         """x (m, in K) of the nominal tip when it is at B's estimated height (the arm plane's reach)."""
-        return float(self.b.arm.pivot[0]) + self.b.arm.length * math.cos(self.theta3_for_height(float(p_KB[2])))
+        return float(self.tip(self.theta3_for_height(float(p_KB[2])))[0])

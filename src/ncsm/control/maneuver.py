@@ -231,7 +231,7 @@ class CSMManeuver:
 
     def _phase_settle(self, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Command:
         for s in samples:
-            if s.t_taken >= self.t_phase + SETTLE_S and np.all(np.isfinite(s.target_uv)):
+            if s.t_taken >= self.t_phase + SETTLE_S and s.sees_target:
                 self.frames.add(s.target_uv)
         if self.frames.n < self._frames_needed():
             return self._command(t, (0.0, 0.0))

@@ -74,7 +74,17 @@ from ncsm.plant.dynamics import (
     wheel_loss_weights,
     wheel_system,
 )
-from ncsm.plant.interface import OBS_SIZE, Array, EnergyLedger, sane
+from ncsm.plant.interface import (
+    OBS_SIZE,
+    TICK_OBS,
+    TICK_RATE_REF,
+    TICK_REF,
+    TICK_SIZE,
+    TICK_T,
+    Array,
+    EnergyLedger,
+    sane,
+)
 from ncsm.scenario import Arm, Motors, Platform
 from ncsm.trajectory import Quintic, quintic_at
 
@@ -153,9 +163,10 @@ def _advance(S: Array, m: Array, n: int, w1: float, w2: float, theta3_ref: float
                 t_ref = t
             if row < ticks.shape[0]:
                 _observe(S)
-                ticks[row, :OBS_SIZE] = S[OBS:]
-                ticks[row, OBS_SIZE] = theta3_ref + theta3_rate_ref * (t - t_ref)
-                ticks[row, OBS_SIZE + 1] = theta3_rate_ref
+                ticks[row, TICK_T] = t
+                ticks[row, TICK_OBS:TICK_OBS + OBS_SIZE] = S[OBS:]
+                ticks[row, TICK_REF] = theta3_ref + theta3_rate_ref * (t - t_ref)
+                ticks[row, TICK_RATE_REF] = theta3_rate_ref
                 row += 1
         if k % servo_every == 0:
             T, lim = m[SERVO_PERIOD], m[VOLTAGE_LIMIT]
@@ -241,7 +252,7 @@ def _maps(platform: Platform, motors: Motors, arm: Arm, dt: float) -> Array:
 
 _NO_PLAN = np.zeros(0)
 _NO_PLAN.setflags(write=False)  # as a plan's coefficients are (one compiled signature)
-_NO_TICKS = np.zeros((0, OBS_SIZE + 2))
+_NO_TICKS = np.zeros((0, TICK_SIZE))
 
 
 class BuiltinPlant:

@@ -27,6 +27,13 @@ OBS_THETA3_RATE = 8  # rad/s
 OBS_VOLTAGES = slice(9, 12)  # left, right, arm (V)
 OBS_SIZE = 12
 
+# Layout of a row of ``Plant.advance``'s ``ticks``: the time, the observation, the reference followed.
+TICK_T = 0  # s
+TICK_OBS = 1  # OBS_SIZE entries (OBS_* layout)
+TICK_REF = TICK_OBS + OBS_SIZE  # θ3_r (rad)
+TICK_RATE_REF = TICK_REF + 1  # θ̇3_r (rad/s)
+TICK_SIZE = TICK_RATE_REF + 1
+
 DIVERGED_M = 1e6  # m: a cart this far out (or a non-finite state) means the integration has blown up
 
 
@@ -149,8 +156,8 @@ class Plant(Protocol):
 
         With ``every`` > 0, at every step k after the first with k % every == 0 (a control tick inside the
         window) the reference is first re-anchored to ``plan`` at that instant (if given), and the next row
-        of ``ticks`` (if given; shape (·, OBS_SIZE + 2)) receives the observation there and the reference
-        (θ3_r, θ̇3_r). That is a controller holding its command (``ncsm.control.interface.Command``), run
+        of ``ticks`` (if given; at least TICK_SIZE columns, TICK_* layout) receives the time, the observation
+        there and the reference (θ3_r, θ̇3_r). That is a controller holding its command (``ncsm.control.interface.Command``), run
         without leaving the plant. Returns False once the state is no longer ``sane`` (the physics blew up).
         """
         ...

@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ncsm.errors import NcsmError
 from ncsm.plant.drives import joint_voltage, wheel_rate_voltage
-from ncsm.plant.interface import OBS_SIZE, Array, EnergyLedger, sane
+from ncsm.plant.interface import OBS_SIZE, TICK_OBS, TICK_RATE_REF, TICK_REF, TICK_T, Array, EnergyLedger, sane
 from ncsm.plant.mjcf import ARM_JOINT, CART, LINK_GROUP, MOTORS, WHEEL_JOINTS, build_mjcf, camera_name
 from ncsm.scenario import Scenario
 from ncsm.trajectory import Quintic
@@ -158,8 +158,10 @@ class MujocoPlant:
                     theta3_ref, theta3_rate_ref, _ = plan.evaluate(t)
                     t_ref = t
                 if ticks is not None and row < len(ticks):
-                    ticks[row, :OBS_SIZE] = self.observe()
-                    ticks[row, OBS_SIZE:] = theta3_ref + theta3_rate_ref * (t - t_ref), theta3_rate_ref
+                    ticks[row, TICK_T] = t
+                    ticks[row, TICK_OBS:TICK_OBS + OBS_SIZE] = self.observe()
+                    ticks[row, TICK_REF] = theta3_ref + theta3_rate_ref * (t - t_ref)
+                    ticks[row, TICK_RATE_REF] = theta3_rate_ref
                     row += 1
             self.step(wheel_rate_cmd, theta3_ref + theta3_rate_ref * (self.t - t_ref), theta3_rate_ref)
         x, y, phi = self.pose
