@@ -17,7 +17,6 @@ from ncsm.control.base_geometry import arc_to_target, image_jacobian
 from ncsm.control.base_strategies import saturate
 from ncsm.control.camera_models import CameraSpaceEstimator
 from ncsm.control.maneuver import CSMManeuver
-from ncsm.trajectory import Quintic
 from ncsm.csm import distance_to_trace
 from ncsm.geometry import world_to_cart
 from ncsm.kinematics import advance_pose, arm_points, body_rates, tip_point, wheel_rates
@@ -27,6 +26,7 @@ from ncsm.scenario import Model, Scenario
 from ncsm.sensors.camera import CameraModel, camera_table, project
 from ncsm.sensors.vision import Encoders, VisualSample
 from ncsm.sim import simulate
+from ncsm.trajectory import Quintic
 
 SC = Scenario()
 R, B_TRACK = SC.platform.wheel_radius, SC.platform.track

@@ -48,11 +48,20 @@ ROW_GRID = 64  # coarse points over the joint range when looking for the trace p
 
 @kernel
 def _add_sample(n: int, theta3: float, uv: Array, principal: Array, pivot: Array, cues_L: Array, theta3_all: Array,
-                Q: Array, counts: Array, lo: Array, hi: Array) -> None:
-    """Store sample n: its θ3, and per camera the unit-weight moments (6·10,) of its detected cues into
-    Q[:, n] and their count into counts[:, n]; the boxes [lo, hi] (J, 3) grow to hold them. uv (J, M, 2):
-    the cue images (px), NaN where missed; positions relative to the pivot given (the moments' origin)."""
-    theta3_all[n] = theta3
+                Q: Array, counts: Array, lo: Array, hi: Array) -> int:
+    """Store a sample after the n rows held: per camera the unit-weight moments (6·10,) of its detected cues
+    and their count, in a row of Q (J, ·, 60) and counts (J, ·) for its θ3; the boxes [lo, hi] (J, 3) grow
+    to hold them. uv (J, M, 2): the cue images (px), NaN where missed; positions relative to the pivot
+    given (the moments' origin). Returns the rows held now.
+
+    A sample at exactly the θ3 of the last row (the arm parked on its stop while the cart moves) shares
+    that row's cue positions and every weight of it, so its moments add into that row: fits stay exact
+    and cost in proportion to the distinct arm poses, not to the frames."""
+    row = n - 1 if n > 0 and theta3_all[n - 1] == theta3 else n
+    if row == n:
+        theta3_all[n] = theta3
+        Q[:, n] = 0.0
+        counts[:, n] = 0
     P = link_points(theta3, pivot, cues_L)
     J, M = uv.shape[0], uv.shape[1]
     Pj, xj = np.empty((M, 3)), np.empty((M, 2))
@@ -65,11 +74,12 @@ def _add_sample(n: int, theta3: float, uv: Array, principal: Array, pivot: Array
                     lo[j, i] = min(lo[j, i], P[m, i])
                     hi[j, i] = max(hi[j, i], P[m, i])
                 k += 1
-        counts[j, n] = k
+        counts[j, row] += k
         W = np.zeros((k, 3))
         W[:, 0] = 1.0
         W[:, 2] = 1.0
-        Q[j, n] = moments(Pj[:k], xj[:k], W).ravel()
+        Q[j, row] += moments(Pj[:k], xj[:k], W).ravel()
+    return row + 1
 
 
 @kernel
@@ -206,7 +216,8 @@ class CameraSpaceEstimator:
         self._origin = belief.arm.pivot.copy()  # positions are stored relative to it (well-conditioned sums)
         self._pivot_rel = np.zeros(3)
         self._cues_L = np.ascontiguousarray(belief.arm.cues_L)
-        self._n = 0
+        self._n = 0  # rows of per-sample moments held (one per distinct arm pose in a row)
+        self._samples = 0
         self._theta3 = np.empty(256)
         self._Q = np.empty((n_cam, 256, 60))  # per camera and sample: unit-weight moments
         self._counts = np.empty((n_cam, 256), dtype=np.int64)  # detected cues
@@ -226,7 +237,7 @@ class CameraSpaceEstimator:
 
     @property
     def n_samples(self) -> int:
-        return self._n
+        return self._samples
 
     @property
     def C(self) -> np.ndarray | None:
@@ -248,9 +259,9 @@ class CameraSpaceEstimator:
             self._theta3 = np.concatenate([self._theta3, np.empty(n)])
             self._Q = np.concatenate([self._Q, np.empty_like(self._Q)], axis=1)
             self._counts = np.concatenate([self._counts, np.empty_like(self._counts)], axis=1)
-        _add_sample(n, sample.encoders.theta3, sample.cues_uv, self._principal, self._pivot_rel, self._cues_L,
-                    self._theta3, self._Q, self._counts, self._lo, self._hi)
-        self._n = n + 1
+        self._n = _add_sample(n, sample.encoders.theta3, sample.cues_uv, self._principal, self._pivot_rel,
+                              self._cues_L, self._theta3, self._Q, self._counts, self._lo, self._hi)
+        self._samples += 1
 
     def tip(self, theta3: np.ndarray | float) -> np.ndarray:
         return self.b.arm.tip(theta3)

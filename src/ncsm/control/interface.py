@@ -10,16 +10,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 from ncsm.sensors.vision import Encoders, VisualSample
 from ncsm.trajectory import Quintic
 
 
-@dataclass(frozen=True)
-class Command:
-    """What the controller asks of the drives until its next call.
+class Command(NamedTuple):
+    """What the controller asks of the drives until its next call (immutable).
 
     wheel_rates: (left, right) rad/s, tracked by the wheel-rate loops.
     theta3_ref, theta3_rate_ref: the arm reference θ3_r at time ``t`` and its

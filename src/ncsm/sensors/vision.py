@@ -14,8 +14,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -26,18 +25,17 @@ from ncsm.scenario import Arm, Camera, Target, Vision
 from ncsm.sensors.camera import CameraModel, camera_table, project_points
 
 
-@dataclass(frozen=True)
-class Encoders:
-    """Joint encoder readings at time t (exact; quantisation is not modelled)."""
+class Encoders(NamedTuple):
+    """Joint encoder readings at time t (exact; quantisation is not modelled). Immutable (a named tuple:
+    cheap to make, as one is made for every controller call)."""
 
     t: float  # s
     wheel_angles: np.ndarray  # (2,) rad, left, right
     theta3: float  # rad
 
 
-@dataclass(frozen=True)
-class VisualSample:
-    """One frame from every camera, delivered ``latency`` after it was taken.
+class VisualSample(NamedTuple):
+    """One frame from every camera, delivered ``latency`` after it was taken (immutable).
 
     cues_uv: (n_cameras, n_cues, 2) px, NaN where a cue was not detected.
     target_uv: (n_cameras, 2) px, NaN where B was not detected.
