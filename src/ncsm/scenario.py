@@ -14,7 +14,9 @@ loaded scenario then holds the range midpoint in the field and the range in
 
 from __future__ import annotations
 
+import codecs
 import dataclasses
+import inspect
 import math
 import tomllib
 import types
@@ -25,71 +27,94 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ncsm.errors import ScenarioError
+from ncsm.errors import ScenarioError, echo, echo_name
 from ncsm.geometry import look_at_rotation, target_frame, yaw_pitch_roll_rotation
 
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
 
 
-def fld(default: Any, unit: str, doc: str, check: str | None = None, sweepable: bool = False) -> Any:
+Bounds = tuple[float, float] | tuple[tuple[float, float], ...]
+
+SEED_MAX = 2**63 - 1  # seeds fit TOML's and SQLite's signed 64-bit integers
+WORKSPACE_M = 1000.0  # |x|, |y| of world positions (B, the start): 1e-13 m float resolution there, ample for mm errors
+MAX_FILE_BYTES = 1 << 20  # a scenario file is a few kB of TOML; more is not a scenario
+MAX_CAMERAS = 8
+
+
+def fld(
+    default: Any, unit: str, doc: str, bounds: Bounds | None = None, *, check: str | None = None, sweepable: bool = False
+) -> Any:
     """A dataclass field with the metadata the loader, validator and docs read.
 
-    check: None, "positive", "nonnegative", "probability", "ordered" (lo < hi),
-    "nonzero" (vector of non-zero length).
+    bounds: the closed range [lo, hi] of a number, or of every element of an array (elements of
+    elements too); or one (lo, hi) per element for an array whose elements differ in meaning.
+    Every numeric field has bounds. check: None, "ordered" (element 0 < element 1), "nonzero"
+    (vector of non-zero length).
     """
     kw = {"default_factory": lambda: default} if isinstance(default, (list, dict)) else {"default": default}
-    return field(metadata={"unit": unit, "doc": doc, "check": check, "sweepable": sweepable}, **kw)
+    return field(metadata={"unit": unit, "doc": doc, "bounds": bounds, "check": check, "sweepable": sweepable}, **kw)
 
 
 @dataclass(frozen=True)
 class Platform:
     """The true cart (paper §4, Fig. 1)."""
 
-    wheel_radius: float = fld(0.075, "m", "radius r of the driven wheels", "positive")
-    track: float = fld(0.40, "m", "distance b between the driven wheels", "positive")
-    mass: float = fld(20.0, "kg", "total mass m of the cart, arm and wheels", "positive")
-    yaw_inertia: float = fld(0.8, "kg·m²", "moment of inertia J of the cart about the vertical axis through K", "positive")
-    wheel_inertia: float = fld(0.01, "kg·m²", "moment of inertia I1 of each wheel about its axle", "positive")
-    wheel_yaw_inertia: float = fld(0.005, "kg·m²", "moment of inertia I2 of each wheel about the vertical axis", "positive")
-    wheel_damping: float = fld(0.02, "N·m·s/rad", "viscous rolling/bearing friction at each wheel", "nonnegative")
-    outline: Vec3 = fld((-0.55, 0.15, 0.25), "m", "body outline for plots: [x_rear, x_front, half_width] in K")
+    wheel_radius: float = fld(0.075, "m", "radius r of the driven wheels", (0.01, 1.0))
+    track: float = fld(0.40, "m", "distance b between the driven wheels", (0.05, 5.0))
+    mass: float = fld(20.0, "kg", "total mass m of the cart, arm and wheels", (0.5, 2000.0))
+    yaw_inertia: float = fld(0.8, "kg·m²", "moment of inertia J of the cart about the vertical axis through K", (1e-3, 1e3))
+    wheel_inertia: float = fld(0.01, "kg·m²", "moment of inertia I1 of each wheel about its axle", (1e-5, 10.0))
+    wheel_yaw_inertia: float = fld(
+        0.005, "kg·m²", "moment of inertia I2 of each wheel about the vertical axis", (1e-5, 10.0)
+    )
+    wheel_damping: float = fld(0.02, "N·m·s/rad", "viscous rolling/bearing friction at each wheel", (0.0, 10.0))
+    outline: Vec3 = fld(
+        (-0.55, 0.15, 0.25),
+        "m",
+        "body outline: [x_rear, x_front, half_width] in K (plots; the start must have it in front of the target surface)",
+        ((-5.0, 5.0), (-5.0, 5.0), (0.01, 5.0)),
+        check="ordered",
+    )
 
 
 @dataclass(frozen=True)
 class Motors:
     """The true DC motors and their drive electronics (one per wheel, same type on the arm)."""
 
-    resistance: float = fld(1.0, "Ω", "armature resistance R", "positive")
-    inductance: float = fld(0.5e-3, "H", "armature inductance L", "positive")
-    torque_constant: float = fld(0.05, "N·m/A", "motor constant Km (torque per amp = back-EMF per rad/s)", "positive")
-    rotor_inertia: float = fld(1e-5, "kg·m²", "rotor inertia, reflected through the gear as N²·J_rotor", "nonnegative")
-    gear_ratio: float = fld(20.0, "1", "wheel gear ratio N (motor turns per wheel turn)", "positive")
-    voltage_limit: float = fld(24.0, "V", "supply voltage; commands saturate at ±this", "positive")
-    servo_rate_hz: float = fld(
-        1000.0, "Hz", "rate of the drives' wheel-rate and joint loops (voltage held between updates)", "positive"
+    resistance: float = fld(1.0, "Ω", "armature resistance R", (0.01, 100.0))
+    inductance: float = fld(0.5e-3, "H", "armature inductance L", (1e-6, 1.0))
+    torque_constant: float = fld(
+        0.05, "N·m/A", "motor constant Km (torque per amp = back-EMF per rad/s)", (1e-3, 10.0)
     )
-    rate_kp: float = fld(2.0, "V·s/rad", "wheel-rate PI loop: proportional gain", "nonnegative")
-    rate_ki: float = fld(40.0, "V/rad", "wheel-rate PI loop: integral gain", "nonnegative")
+    rotor_inertia: float = fld(1e-5, "kg·m²", "rotor inertia, reflected through the gear as N²·J_rotor", (0.0, 0.01))
+    gear_ratio: float = fld(20.0, "1", "wheel gear ratio N (motor turns per wheel turn)", (1.0, 1000.0))
+    voltage_limit: float = fld(24.0, "V", "supply voltage; commands saturate at ±this", (1.0, 1000.0))
+    servo_rate_hz: float = fld(
+        1000.0, "Hz", "rate of the drives' wheel-rate and joint loops (voltage held between updates)", (10.0, 1e5)
+    )
+    rate_kp: float = fld(2.0, "V·s/rad", "wheel-rate PI loop: proportional gain", (0.0, 100.0))
+    rate_ki: float = fld(40.0, "V/rad", "wheel-rate PI loop: integral gain", (0.0, 1e4))
 
 
 @dataclass(frozen=True)
 class Arm:
     """The true 1-DOF arm swinging in the cart's mid-plane (θ3 = 0 horizontal forward, + raises the tip)."""
 
-    pivot: Vec3 = fld((0.30, 0.0, 0.30), "m", "joint axis point in K (axis along y_K)")
-    length: float = fld(0.50, "m", "pivot-to-tip distance", "positive")
-    limits_deg: Vec2 = fld((-20.0, 50.0), "deg", "joint range [min, max] of θ3", "ordered")
+    pivot: Vec3 = fld((0.30, 0.0, 0.30), "m", "joint axis point in K (axis along y_K)", (-5.0, 5.0))
+    length: float = fld(0.50, "m", "pivot-to-tip distance", (0.05, 5.0))
+    limits_deg: Vec2 = fld((-20.0, 50.0), "deg", "joint range [min, max] of θ3", (-90.0, 90.0), check="ordered")
     cues: tuple[Vec3, ...] = fld(
         ((0.36, 0.0, 0.02), (0.43, 0.0, -0.02), (0.49, 0.0, 0.02)),
         "m",
         "visual cue centres in the link frame: [along the link, lateral (y_K), perpendicular in the plane]",
+        (-5.0, 5.0),
     )
-    mass: float = fld(1.0, "kg", "link mass (uniform rod)", "positive")
-    gear_ratio: float = fld(100.0, "1", "arm gear ratio (same motor type as [motors])", "positive")
-    kp: float = fld(1000.0, "V/rad", "joint position loop: proportional gain", "nonnegative")
-    ki: float = fld(5000.0, "V/(rad·s)", "joint position loop: integral gain", "nonnegative")
-    kd: float = fld(20.0, "V·s/rad", "joint position loop: derivative gain (on the rate error)", "nonnegative")
+    mass: float = fld(1.0, "kg", "link mass (uniform rod)", (0.01, 100.0))
+    gear_ratio: float = fld(100.0, "1", "arm gear ratio (same motor type as [motors])", (1.0, 1e4))
+    kp: float = fld(1000.0, "V/rad", "joint position loop: proportional gain", (0.0, 1e5))
+    ki: float = fld(5000.0, "V/(rad·s)", "joint position loop: integral gain", (0.0, 1e6))
+    kd: float = fld(20.0, "V·s/rad", "joint position loop: derivative gain (on the rate error)", (0.0, 1e4))
 
 
 @dataclass(frozen=True)
@@ -97,13 +122,17 @@ class Camera:
     """One true on-board camera (pinhole, paper eq. 1–2, plus radial distortion)."""
 
     name: str = fld("cam", "", "label used in plots and records")
-    position: Vec3 = fld((-0.35, 0.25, 0.90), "m", "optical centre in K")
-    look_at: Vec3 | None = fld((1.60, 0.0, 0.40), "m", "point in K on the optical axis (image x kept horizontal)")
-    rotation_deg: Vec3 | None = fld(None, "deg", "instead of look_at: [yaw, pitch_down, roll] from a camera looking along +x_K")
-    focal_px: float = fld(1000.0, "px", "focal length f", "positive")
-    resolution: tuple[int, int] = fld((1280, 960), "px", "image [width, height]", "positive")
-    principal_px: Vec2 = fld((639.5, 479.5), "px", "principal point [u, v] (pixel-centre coordinates)")
-    distortion: Vec2 = fld((0.0, 0.0), "1", "radial distortion [k1, k2] on normalised coordinates")
+    position: Vec3 = fld((-0.35, 0.25, 0.90), "m", "optical centre in K", (-10.0, 10.0))
+    look_at: Vec3 | None = fld(
+        (1.60, 0.0, 0.40), "m", "point in K on the optical axis (image x kept horizontal)", (-100.0, 100.0)
+    )
+    rotation_deg: Vec3 | None = fld(
+        None, "deg", "instead of look_at: [yaw, pitch_down, roll] from a camera looking along +x_K", (-360.0, 360.0)
+    )
+    focal_px: float = fld(1000.0, "px", "focal length f", (50.0, 5e4))
+    resolution: tuple[int, int] = fld((1280, 960), "px", "image [width, height]", (16, 4096))
+    principal_px: Vec2 = fld((639.5, 479.5), "px", "principal point [u, v] (pixel-centre coordinates)", (-1e4, 1e4))
+    distortion: Vec2 = fld((0.0, 0.0), "1", "radial distortion [k1, k2] on normalised coordinates", (-1.0, 1.0))
 
     @property
     def R_KC(self) -> np.ndarray:
@@ -125,19 +154,23 @@ def _default_cameras() -> tuple[Camera, ...]:
 class Vision:
     """Timing and quality of the visual samples."""
 
-    rate_hz: float = fld(30.0, "Hz", "frame rate: samples are taken at t = k / rate_hz", "positive")
+    rate_hz: float = fld(30.0, "Hz", "frame rate: samples are taken at t = k / rate_hz", (0.1, 1000.0))
     latency_s: float = fld(
-        0.1, "s", "image-processing time: a sample taken at t_i is delivered at t_i + latency_s", "nonnegative"
+        0.1, "s", "image-processing time: a sample taken at t_i is delivered at t_i + latency_s", (0.0, 10.0)
     )
-    noise_px: float = fld(0.1, "px", "standard deviation of each detected centroid coordinate", "nonnegative")
-    dropout: float = fld(0.0, "1", "probability that one feature is missed in one frame", "probability")
+    noise_px: float = fld(0.1, "px", "standard deviation of each detected centroid coordinate", (0.0, 100.0))
+    dropout: float = fld(0.0, "1", "probability that one feature is missed in one frame", (0.0, 1.0))
     mode: Literal["ideal", "rendered"] = fld(
         "ideal", "", "'ideal': exact projection + noise_px; 'rendered': draw 8-bit frames and detect the blobs (OpenCV)"
     )
-    cue_radius: float = fld(0.008, "m", "radius of each (spherical) visual cue on the arm", "positive")
-    target_radius: float = fld(0.012, "m", "outer radius of the target marker (a ring on the surface, centred on B)", "positive")
-    blur_px: float = fld(0.8, "px", "rendered mode: standard deviation of the Gaussian optical blur", "nonnegative")
-    pixel_noise: float = fld(2.0, "grey levels", "rendered mode: standard deviation of the sensor noise (8-bit)", "nonnegative")
+    cue_radius: float = fld(0.008, "m", "radius of each (spherical) visual cue on the arm", (1e-3, 0.1))
+    target_radius: float = fld(
+        0.012, "m", "outer radius of the target marker (a ring on the surface, centred on B)", (1e-3, 0.5)
+    )
+    blur_px: float = fld(0.8, "px", "rendered mode: standard deviation of the Gaussian optical blur", (0.0, 20.0))
+    pixel_noise: float = fld(
+        2.0, "grey levels", "rendered mode: standard deviation of the sensor noise (8-bit)", (0.0, 255.0)
+    )
 
 
 @dataclass(frozen=True)
@@ -147,18 +180,31 @@ class PlantConfig:
     engine: Literal["builtin", "mujoco"] = fld(
         "builtin", "", "'builtin': ncsm's exact-discretisation plant; 'mujoco': the MuJoCo model generated from the scenario"
     )
-    friction: float = fld(1.0, "1", "mujoco: wheel–ground sliding friction coefficient (so slip is physical)", "positive")
+    friction: float = fld(
+        1.0, "1", "mujoco: wheel–ground sliding friction coefficient (so slip is physical)", (0.01, 10.0)
+    )
 
 
 @dataclass(frozen=True)
 class Target:
     """The target point B on a surface in the world."""
 
-    position: Vec3 = fld((0.0, 0.0, 0.42), "m", "B in W")
-    normal: Vec3 = fld(
-        (-1.0, 0.0, 0.0), "1", "outward surface normal at B in W (toward the robot); must not be vertical", "nonzero"
+    position: Vec3 = fld(
+        (0.0, 0.0, 0.42),
+        "m",
+        "B in W (the workspace: |x|, |y| up to 1 km; z is B's height above the ground)",
+        ((-WORKSPACE_M, WORKSPACE_M), (-WORKSPACE_M, WORKSPACE_M), (0.0, 10.0)),
     )
-    height: float | None = fld(None, "m", "if set, overrides position's z (B's height above the ground)", sweepable=True)
+    normal: Vec3 = fld(
+        (-1.0, 0.0, 0.0),
+        "1",
+        "outward surface normal at B in W (toward the robot); must not be vertical",
+        (-1000.0, 1000.0),
+        check="nonzero",
+    )
+    height: float | None = fld(
+        None, "m", "if set, overrides position's z (B's height above the ground)", (0.0, 10.0), sweepable=True
+    )
 
     @property
     def B(self) -> np.ndarray:
@@ -176,26 +222,42 @@ class Target:
 
 @dataclass(frozen=True)
 class Start:
-    """Where the cart starts: an absolute ``pose`` or a pose relative to the target."""
+    """Where the cart starts: an absolute ``pose`` or a pose relative to the target.
 
-    pose: Vec3 | None = fld(None, "m, m, deg", "absolute start [x, y, phi_deg] in W; overrides the relative fields")
-    distance: float = fld(3.5, "m", "from B's ground point to K's origin", "positive", sweepable=True)
-    bearing_deg: float = fld(10.0, "deg", "where the cart stands, measured from the target normal about z", sweepable=True)
-    heading_deg: float = fld(5.0, "deg", "cart heading relative to the line from the cart to B", sweepable=True)
+    Either way, the corners of ``[platform] outline`` must start in front of the target surface
+    (the vertical plane through B across the horizontal part of ``[target] normal``); in a sweep,
+    for every start the ranges allow.
+    """
+
+    pose: Vec3 | None = fld(
+        None,
+        "m, m, deg",
+        "absolute start [x, y, phi_deg] in W; overrides the relative fields",
+        ((-WORKSPACE_M, WORKSPACE_M), (-WORKSPACE_M, WORKSPACE_M), (-360.0, 360.0)),
+    )
+    distance: float = fld(3.5, "m", "from B's ground point to K's origin", (0.1, 100.0), sweepable=True)
+    bearing_deg: float = fld(
+        10.0, "deg", "where the cart stands, measured from the target normal about z", (-180.0, 180.0), sweepable=True
+    )
+    heading_deg: float = fld(
+        5.0, "deg", "cart heading relative to the line from the cart to B", (-180.0, 180.0), sweepable=True
+    )
 
 
 @dataclass(frozen=True)
 class Model:
     """What the controller believes: errors applied to the truth to make the nominal model."""
 
-    arm_length_error: float = fld(0.01, "1", "nominal arm length = true × (1 + this)")
-    pivot_error: Vec3 = fld((0.005, 0.0, 0.0), "m", "nominal pivot = true + this")
-    wheel_radius_error: float = fld(0.0, "1", "nominal wheel radius = true × (1 + this)")
-    track_error: float = fld(0.0, "1", "nominal track = true × (1 + this)")
-    focal_error: float = fld(0.05, "1", "nominal f = true × (1 ± this), sign drawn from the seed", "nonnegative")
-    camera_position_error: float = fld(0.01, "m", "each nominal camera displaced by components uniform in ±this", "nonnegative")
+    arm_length_error: float = fld(0.01, "1", "nominal arm length = true × (1 + this)", (-0.5, 0.5))
+    pivot_error: Vec3 = fld((0.005, 0.0, 0.0), "m", "nominal pivot = true + this", (-0.5, 0.5))
+    wheel_radius_error: float = fld(0.0, "1", "nominal wheel radius = true × (1 + this)", (-0.5, 0.5))
+    track_error: float = fld(0.0, "1", "nominal track = true × (1 + this)", (-0.5, 0.5))
+    focal_error: float = fld(0.05, "1", "nominal f = true × (1 ± this), sign drawn from the seed", (0.0, 0.5))
+    camera_position_error: float = fld(
+        0.01, "m", "each nominal camera displaced by components uniform in ±this", (0.0, 1.0)
+    )
     camera_rotation_error_deg: float = fld(
-        1.0, "deg", "each nominal camera rotated about each axis by uniform ±this", "nonnegative"
+        1.0, "deg", "each nominal camera rotated about each axis by uniform ±this", (0.0, 30.0)
     )
 
 
@@ -207,52 +269,73 @@ class Control:
         "servo-trace", "", "base strategy: the paper's three, or 'open-loop' (a scripted drive that does not aim)"
     )
     arm: Literal["csm"] = fld("csm", "", "arm strategy: pure CSM (estimate C, solve θ3, upgrade the plan on-line)")
-    rate_hz: float = fld(100.0, "Hz", "control update rate (commands are held between updates)", "positive")
-    speed: float = fld(0.3, "m/s", "cruise speed of the cart", "positive")
-    yaw_rate: float = fld(0.5, "rad/s", "largest commanded yaw rate of the cart", "positive")
+    rate_hz: float = fld(100.0, "Hz", "control update rate (commands are held between updates)", (1.0, 1e4))
+    speed: float = fld(0.3, "m/s", "cruise speed of the cart", (0.01, 10.0))
+    yaw_rate: float = fld(0.5, "rad/s", "largest commanded yaw rate of the cart", (0.01, 20.0))
     reduction: Literal["normal", "pinv"] = fld(
         "normal", "", "servo-trace: reduce the 4×2 Jacobian by projection on the trace normals (2×2) or by its pseudo-inverse"
     )
     focal: Literal["estimate", "nominal"] = fld(
         "estimate", "", "flattening's focal length: estimated from the sweep's perspective, or the nominal f0 as is"
     )
-    gain: float = fld(0.8, "1/s", "base servo gain: error decays as exp(−gain·t) until the speed limits bind", "positive")
-    sweep_s: float = fld(4.0, "s", "duration of the pre-planned arm sweep (the 'sufficiently rich' motion)", "positive")
-    arm_rate: float = fld(0.5, "rad/s", "peak arm rate of the engagement trajectory", "positive")
-    fine_px: float = fld(4.0, "px", "below this camera-space error the base switches to look-then-move steps", "positive")
-    tolerance_px: float = fld(
-        0.03, "px", "base motion ends when the camera-space error is below this in every camera", "positive"
+    gain: float = fld(
+        0.8, "1/s", "base servo gain: error decays as exp(−gain·t) until the speed limits bind", (0.01, 20.0)
     )
-    average_frames: int = fld(10, "", "fewest frames of B averaged while standing, for a look-then-move step", "positive")
+    sweep_s: float = fld(
+        4.0, "s", "duration of the pre-planned arm sweep (the 'sufficiently rich' motion)", (0.5, 600.0)
+    )
+    arm_rate: float = fld(0.5, "rad/s", "peak arm rate of the engagement trajectory", (0.01, 10.0))
+    fine_px: float = fld(
+        4.0, "px", "below this camera-space error the base switches to look-then-move steps", (0.01, 1000.0)
+    )
+    tolerance_px: float = fld(
+        0.03, "px", "base motion ends when the camera-space error is below this in every camera", (1e-4, 100.0)
+    )
+    average_frames: int = fld(
+        10, "", "fewest frames of B averaged while standing, for a look-then-move step", (1, 10_000)
+    )
     precision_px: float = fld(
         0.012,
         "px",
         "near the goal, average until the standard error of B's image (from the frames' own scatter) is below this",
-        "positive",
+        (1e-4, 100.0),
     )
-    max_average_frames: int = fld(90, "", "most frames averaged for one look", "positive")
+    max_average_frames: int = fld(90, "", "most frames averaged for one look", (1, 10_000))
     probe_px: float = fld(
-        1.0, "px", "below this error the arm probes the terminal region once (samples near θ3*) before the last steps", "positive"
+        1.0,
+        "px",
+        "below this error the arm probes the terminal region once (samples near θ3*) before the last steps",
+        (1e-3, 1000.0),
     )
     probe_deg: Vec2 = fld(
         (6.0, 1.5),
         "deg",
         "probe sweep from θ3* + side·first to θ3* + side·second (side away from θ3 = 0, so the tip stays off the surface)",
-        "positive",
+        (0.01, 90.0),
     )
-    max_fine_steps: int = fld(12, "", "look-then-move steps allowed before the base gives up ('aborted')", "positive")
-    terminal_width_deg: float = fld(8.0, "deg", "width of the joint-space weighting around the terminal θ3", "positive")
-    engage_tolerance_deg: float = fld(0.002, "deg", "engaged when θ3 and its latest re-solved goal agree within this", "positive")
-    lost_frames: int = fld(30, "", "consecutive frames without B in some camera before 'lost-target'", "positive")
+    max_fine_steps: int = fld(12, "", "look-then-move steps allowed before the base gives up ('aborted')", (1, 1000))
+    terminal_width_deg: float = fld(
+        8.0, "deg", "width of the joint-space weighting around the terminal θ3", (0.1, 180.0)
+    )
+    engage_tolerance_deg: float = fld(
+        0.002, "deg", "engaged when θ3 and its latest re-solved goal agree within this", (1e-6, 10.0)
+    )
+    lost_frames: int = fld(
+        30, "", "consecutive frames without B in some camera before 'lost-target'", (1, 100_000)
+    )
 
 
 @dataclass(frozen=True)
 class Run:
     """Integration and run settings."""
 
-    dt: float = fld(0.001, "s", "physics step (the motor electrical dynamics are discretised exactly)", "positive")
-    duration_s: float = fld(60.0, "s", "simulated time limit", "positive")
-    seed: int = fld(0, "", "seed of every random draw of the run (model errors, noise, dropout)", "nonnegative")
+    dt: float = fld(
+        0.001, "s", "physics step (the motor electrical dynamics are discretised exactly)", (1e-5, 0.01)
+    )
+    duration_s: float = fld(60.0, "s", "simulated time limit", (1e-3, 3600.0))
+    seed: int = fld(
+        0, "", "seed of every random draw of the run (model errors, noise, dropout)", (0, SEED_MAX)
+    )
 
 
 TABLES: dict[str, type] = {
@@ -335,15 +418,34 @@ def _plain(v: Any) -> Any:
 
 
 def load_scenario(path: str | Path, allow_ranges: bool = False) -> Scenario:
-    """Read and validate a scenario file. Raises ScenarioError with the field path."""
+    """Read and validate a scenario file (UTF-8 TOML, at most MAX_FILE_BYTES). Raises ScenarioError with the field path."""
     p = Path(path)
+    name = echo_name(p)
     try:
-        text = p.read_text(encoding="utf-8")
+        with p.open("rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)  # bounded: /dev/zero or a huge file is refused, not read whole
     except FileNotFoundError:
-        raise ScenarioError(f"{p}: file not found") from None
+        raise ScenarioError(f"{name}: file not found") from None
     except OSError as e:
-        raise ScenarioError(f"{p}: cannot read ({e.strerror})") from None
-    return parse_scenario(text, source=str(p), allow_ranges=allow_ranges)
+        raise ScenarioError(f"{name}: cannot read ({e.strerror})") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise ScenarioError(f"{name}: larger than {MAX_FILE_BYTES >> 20} MiB; a scenario file is a few kB of TOML")
+    return parse_scenario(decode_text(data, name), source=name, allow_ranges=allow_ranges)
+
+
+def decode_text(data: bytes, name: str) -> str:
+    """The UTF-8 text of a file's bytes (a UTF-8 byte-order mark is dropped). Raises ScenarioError naming ``name``."""
+    for bom, encoding in ((codecs.BOM_UTF32_LE, "UTF-32"), (codecs.BOM_UTF32_BE, "UTF-32"),
+                          (codecs.BOM_UTF16_LE, "UTF-16"), (codecs.BOM_UTF16_BE, "UTF-16")):
+        if data.startswith(bom):
+            raise ScenarioError(f"{name}: {encoding} text; save it as UTF-8")
+    nul = data.find(b"\0")
+    if nul >= 0:
+        raise ScenarioError(f"{name}: a NUL byte at offset {nul}: not a text file")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise ScenarioError(f"{name}: not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start})") from None
 
 
 def parse_scenario(text: str, source: str = "<string>", allow_ranges: bool = False) -> Scenario:
@@ -352,6 +454,10 @@ def parse_scenario(text: str, source: str = "<string>", allow_ranges: bool = Fal
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{source}: TOML syntax error: {e}") from None
+    except ValueError as e:  # an integer of thousands of digits
+        raise ScenarioError(f"{source}: unreadable value ({e})") from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: arrays or tables nested too deep") from None
     return scenario_from_dict(data, allow_ranges=allow_ranges)
 
 
@@ -361,15 +467,14 @@ def scenario_from_dict(data: dict[str, Any], allow_ranges: bool = False) -> Scen
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
         if key not in TABLES:
-            raise ScenarioError(f"[{key}]: unknown table (known: {', '.join(TABLES)})")
+            raise ScenarioError(f"[{echo_name(key)}]: unknown table (known: {', '.join(TABLES)})")
         cls = TABLES[key]
         if key == "camera":
             if not isinstance(value, list):
                 raise ScenarioError("[camera]: must be an array of tables, written [[camera]]")
-            cams = tuple(_build(cls, v, f"camera[{i}]", allow_ranges, ranges) for i, v in enumerate(value))
-            if len(cams) < 2:
-                raise ScenarioError(f"[[camera]]: at least two cameras are required, got {len(cams)}")
-            kwargs["cameras"] = cams
+            if not 2 <= len(value) <= MAX_CAMERAS:
+                raise ScenarioError(f"[[camera]]: between 2 and {MAX_CAMERAS} cameras are required, got {len(value)}")
+            kwargs["cameras"] = tuple(_build(cls, v, f"camera[{i}]", allow_ranges, ranges) for i, v in enumerate(value))
         else:
             if not isinstance(value, dict):
                 raise ScenarioError(f"[{key}]: must be a table")
@@ -387,22 +492,22 @@ def _build(cls: type, table: dict[str, Any], path: str, allow_ranges: bool, rang
     values: dict[str, Any] = {}
     for key, raw in table.items():
         if key not in known:
-            raise ScenarioError(f"{path}.{key}: unknown key (known: {', '.join(known)})")
+            raise ScenarioError(f"{path}.{echo_name(key)}: unknown key (known: {', '.join(known)})")
         f = known[key]
         fpath = f"{path}.{key}"
         if f.metadata["sweepable"] and isinstance(raw, list):
             if not allow_ranges:
                 raise ScenarioError(f"{fpath}: a range [lo, hi] is only allowed in `ncsm sweep`; give a number")
             lo, hi = _convert(raw, tuple[float, float], fpath)
+            for end in (lo, hi):  # both ends must be valid values, not just the midpoint
+                _check(end, f.metadata, fpath)
             if not lo <= hi:
                 raise ScenarioError(f"{fpath}: range [{lo}, {hi}] has min > max")
-            for end in (lo, hi):  # both ends must be valid values, not just the midpoint
-                _check(end, f.metadata["check"], fpath)
             ranges.append((fpath, lo, hi))
             value = 0.5 * (lo + hi)
         else:
             value = _convert(raw, hints[key], fpath)
-        _check(value, f.metadata["check"], fpath)
+        _check(value, f.metadata, fpath)
         values[key] = value
     return cls(**values)
 
@@ -415,26 +520,30 @@ def _convert(raw: Any, tp: Any, path: str) -> Any:
         inner = [a for a in args if a is not type(None)]
         return _convert(raw, inner[0], path)
     if origin is Literal:
-        if raw not in args:
-            raise ScenarioError(f"{path}: must be one of {', '.join(map(repr, args))}, got {raw!r}")
+        if not isinstance(raw, str) or raw not in args:
+            raise ScenarioError(f"{path}: must be one of {', '.join(map(repr, args))}, got {echo(raw)}")
         return raw
     if tp is float:
         if isinstance(raw, bool) or not isinstance(raw, (int, float)):
-            raise ScenarioError(f"{path}: expected a number, got {type(raw).__name__} {raw!r}")
-        if not math.isfinite(raw):
-            raise ScenarioError(f"{path}: must be finite, got {raw!r}")
-        return float(raw)
+            raise ScenarioError(f"{path}: expected a number, got {type(raw).__name__} {echo(raw)}")
+        try:
+            value = float(raw)
+        except OverflowError:  # an integer beyond the float range
+            raise ScenarioError(f"{path}: must be finite, got an integer of {len(str(raw))} digits") from None
+        if not math.isfinite(value):
+            raise ScenarioError(f"{path}: must be finite, got {echo(raw)}")
+        return value
     if tp is int:
         if isinstance(raw, bool) or not isinstance(raw, int):
-            raise ScenarioError(f"{path}: expected an integer, got {type(raw).__name__} {raw!r}")
+            raise ScenarioError(f"{path}: expected an integer, got {type(raw).__name__} {echo(raw)}")
         return raw
     if tp is str:
         if not isinstance(raw, str):
-            raise ScenarioError(f"{path}: expected a string, got {type(raw).__name__} {raw!r}")
+            raise ScenarioError(f"{path}: expected a string, got {type(raw).__name__} {echo(raw)}")
         return raw
     if origin is tuple:
         if not isinstance(raw, list):
-            raise ScenarioError(f"{path}: expected an array, got {type(raw).__name__} {raw!r}")
+            raise ScenarioError(f"{path}: expected an array, got {type(raw).__name__} {echo(raw)}")
         if len(args) == 2 and args[1] is Ellipsis:
             if not raw:
                 raise ScenarioError(f"{path}: must not be empty")
@@ -445,20 +554,37 @@ def _convert(raw: Any, tp: Any, path: str) -> Any:
     raise TypeError(f"unsupported field type {tp!r} at {path}")  # a bug in this module, not bad input
 
 
-def _check(value: Any, check: str | None, path: str) -> None:
-    if check is None or value is None:
+def _check(value: Any, meta: typing.Mapping[str, Any], path: str) -> None:
+    """The field's bounds (element by element) and its structural check, on a converted value."""
+    if value is None:
         return
-    flat = np.ravel(np.asarray(value, dtype=float)) if check != "nonzero" else None
-    if check == "positive" and np.any(flat <= 0):
-        raise ScenarioError(f"{path}: must be > 0, got {_plain(value)}")
-    if check == "nonnegative" and np.any(flat < 0):
-        raise ScenarioError(f"{path}: must be >= 0, got {_plain(value)}")
-    if check == "probability" and not (0.0 <= value <= 1.0):
-        raise ScenarioError(f"{path}: must be in [0, 1], got {value}")
+    _check_bounds(value, meta["bounds"], meta["unit"], path)
+    check = meta["check"]
     if check == "ordered" and not value[0] < value[1]:
-        raise ScenarioError(f"{path}: limits must be in increasing order [min, max], got {_plain(value)}")
+        raise ScenarioError(f"{path}: must be in increasing order (element 0 < element 1), got {echo(_plain(value))}")
     if check == "nonzero" and float(np.linalg.norm(value)) < 1e-12:
         raise ScenarioError(f"{path}: must have non-zero length")
+
+
+def _check_bounds(value: Any, bounds: Bounds | None, unit: str, path: str) -> None:
+    if bounds is None:
+        return
+    if isinstance(value, tuple):
+        per_element = isinstance(bounds[0], tuple)
+        if per_element:
+            unit = ""  # the unit string then lists the elements' units
+        for i, v in enumerate(value):
+            _check_bounds(v, bounds[i] if per_element else bounds, unit, f"{path}[{i}]")
+        return
+    lo, hi = bounds
+    if not lo <= value <= hi:  # ints compare exactly (seeds near 2**63 are not floats)
+        shown_unit = f" {unit}" if unit and unit != "1" else ""
+        raise ScenarioError(f"{path}: must be in [{_number(lo)}, {_number(hi)}]{shown_unit}, got {echo(value)}")
+
+
+def _number(x: float) -> str:
+    """A bound as written in messages and docs: 0.01, 1000, 1e6, 1e-5; integers exactly."""
+    return str(x) if isinstance(x, int) else f"{x:g}".replace("e+0", "e").replace("e-0", "e-").replace("e+", "e")
 
 
 def _validate_cross(sc: Scenario) -> None:
@@ -469,10 +595,10 @@ def _validate_cross(sc: Scenario) -> None:
             raise ScenarioError(f"{p}: give look_at or rotation_deg")
         if cam.rotation_deg is None and np.allclose(cam.look_at, cam.position):
             raise ScenarioError(f"{p}.look_at: equals position; the optical axis is undefined")
-        if cam.rotation_deg is None:
-            d = np.subtract(cam.look_at, cam.position)
-            if np.linalg.norm(d[:2]) < 1e-9:
-                raise ScenarioError(f"{p}.look_at: straight above or below position; the image roll is undefined")
+        try:
+            cam.R_KC  # noqa: B018  (the same test the camera model applies)
+        except ValueError:
+            raise ScenarioError(f"{p}.look_at: straight above or below position; the image roll is undefined") from None
     n = np.asarray(sc.target.normal, dtype=float)
     if np.linalg.norm(n[:2]) < 1e-9 * max(1.0, float(np.linalg.norm(n))):
         raise ScenarioError("target.normal: must not be vertical (the horizontal tangent is undefined)")
@@ -488,6 +614,68 @@ def _validate_cross(sc: Scenario) -> None:
         raise ScenarioError(f"vision.rate_hz: the frame period must exceed run.dt = {sc.run.dt} s")
     if sc.run.dt >= 1.0 / sc.control.rate_hz + 1e-15:
         raise ScenarioError(f"run.dt: must be smaller than the control period 1/control.rate_hz = {1 / sc.control.rate_hz} s")
+    clearance = start_clearance_m(sc)
+    if clearance <= 0.0:
+        where = "start.pose" if sc.start.pose is not None else "start.distance"
+        every = ", for some start its ranges allow" if sc.ranges and sc.start.pose is None else ""
+        raise ScenarioError(
+            f"{where}: the cart's outline (platform.outline) starts {-clearance:.3g} m beyond the target's surface{every}; "
+            "start farther from B"
+        )
+
+
+def start_clearance_m(sc: Scenario) -> float:
+    """Least distance (m) of the outline's corners in front of the target surface, over every start ``sc`` allows.
+
+    The surface is the vertical plane through B across the horizontal part of the target normal; the
+    corners are ``[platform] outline``'s. For a relative start with ranges (a sweep template), the
+    minimum is over the whole box of distance × bearing × heading, computed exactly; <= 0 means
+    that some start has a corner on or beyond the surface.
+    """
+    x_rear, x_front, half_w = sc.platform.outline
+    corners = np.array([[x, y] for x in (x_rear, x_front) for y in (-half_w, half_w)])
+    n = np.asarray(sc.target.normal, dtype=float)[:2]
+    n = n / np.linalg.norm(n)
+    if sc.start.pose is not None:
+        x, y, phi = sc.start_pose
+        c, s = math.cos(phi), math.sin(phi)
+        corners_W = np.array([x, y]) + corners @ np.array([[c, s], [-s, c]])
+        return float(np.min((corners_W - sc.target.B[:2]) @ n))
+    span = {path: (lo, hi) for path, lo, hi in sc.ranges}
+    d0, d1 = span.get("start.distance", (sc.start.distance,) * 2)
+    b0, b1 = np.radians(span.get("start.bearing_deg", (sc.start.bearing_deg,) * 2))
+    h0, h1 = np.radians(span.get("start.heading_deg", (sc.start.heading_deg,) * 2))
+    return min(_least_clearance(d, b0, b1, h0, h1, cx, cy) for d in (d0, d1) for cx, cy in corners)
+
+
+def _least_clearance(d: float, b0: float, b1: float, h0: float, h1: float, cx: float, cy: float) -> float:
+    """min over bearing β in [b0, b1] and heading h in [h0, h1] of the normal coordinate of corner (cx, cy) in K.
+
+    With the cart at distance d and bearing β from B, facing B turned by h, the corner lies at
+    d·cos β + g(β + h) along n, with g(θ) = −cx·cos θ + cy·sin θ = ρ·cos(θ − α).
+    Over h the minimum of g is −ρ where θ − α = π lies within [β + h0, β + h1], else at an end;
+    each case is a sinusoid in β, minimised over an interval in closed form.
+    """
+    candidates = []
+    for h in (h0, h1):  # g at an end of the heading range: (d + g-terms) · cos β + (…) · sin β
+        a = d - cx * math.cos(h) + cy * math.sin(h)
+        b = cx * math.sin(h) + cy * math.cos(h)
+        candidates.append(_min_sinusoid(a, b, b0, b1))
+    rho, alpha = math.hypot(cx, cy), math.atan2(cy, -cx)
+    for k in range(-3, 4):  # β where θ = β + h can reach α + π (mod 2π): d·cos β − ρ there
+        lo, hi = max(b0, alpha + math.pi - h1 + 2 * math.pi * k), min(b1, alpha + math.pi - h0 + 2 * math.pi * k)
+        if lo <= hi:
+            candidates.append(_min_sinusoid(d, 0.0, lo, hi) - rho)
+    return min(candidates)
+
+
+def _min_sinusoid(a: float, b: float, lo: float, hi: float) -> float:
+    """min of a·cos β + b·sin β over β in [lo, hi] (an interval no longer than 2π)."""
+    amplitude = math.hypot(a, b)
+    trough = math.atan2(b, a) + math.pi  # where the sinusoid is −amplitude
+    if math.ceil((lo - trough) / (2 * math.pi)) <= math.floor((hi - trough) / (2 * math.pi)):
+        return -amplitude
+    return min(a * math.cos(lo) + b * math.sin(lo), a * math.cos(hi) + b * math.sin(hi))
 
 
 def with_overrides(sc: Scenario, **tables: dict[str, Any]) -> Scenario:
@@ -512,16 +700,29 @@ def draw_trial(template: Scenario, rng: np.random.Generator) -> Scenario:
 
 
 def reference_markdown() -> str:
-    """The README's scenario field reference, generated from the dataclass metadata."""
+    """The scenario field reference (docs/scenario.md), generated from the dataclass metadata."""
     lines = []
     for name, cls in TABLES.items():
         header = "[[camera]]" if name == "camera" else f"[{name}]"
-        lines += [f"#### `{header}`", "", (cls.__doc__ or "").strip(), ""]
-        lines += ["| field | unit | default | meaning |", "|---|---|---|---|"]
+        lines += [f"#### `{header}`", "", inspect.cleandoc(cls.__doc__ or ""), ""]
+        lines += ["| field | unit | default | range | meaning |", "|---|---|---|---|---|"]
         for f in fields(cls):
             default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
             d = "—" if default is None else f"`{_plain(default)}`".replace("|", "\\|")
             extra = " *(sweepable: `[lo, hi]`)*" if f.metadata["sweepable"] else ""
-            lines.append(f"| `{f.name}` | {f.metadata['unit'] or '—'} | {d} | {f.metadata['doc']}{extra} |")
+            lines.append(
+                f"| `{f.name}` | {f.metadata['unit'] or '—'} | {d} | {_bounds_text(f.metadata['bounds'])} | "
+                f"{f.metadata['doc']}{extra} |"
+            )
         lines.append("")
     return "\n".join(lines)
+
+
+def _bounds_text(bounds: Bounds | None) -> str:
+    """``[lo, hi]`` (each element, for an array), or one range per element joined by ×; — for non-numbers."""
+    if bounds is None:
+        return "—"
+    if isinstance(bounds[0], tuple):
+        return " × ".join(f"[{_number(lo)}, {_number(hi)}]" for lo, hi in bounds)
+    lo, hi = bounds
+    return f"[{_number(lo)}, {'2⁶³ − 1' if hi == SEED_MAX else _number(hi)}]"
