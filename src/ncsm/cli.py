@@ -1,46 +1,81 @@
 """Command line: ``ncsm demo`` and ``ncsm run`` (DESIGN.md §3). Parse, load, call, print.
 
 Exit status: 0 for a completed run whatever its outcome, 2 for bad input (one
-line naming the field and the problem), 1 for an internal error.
+line naming the field and the problem), 1 for an internal error (the traceback,
+then a line saying so), 128 + N when stopped by signal N (SIGINT, SIGTERM).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import tempfile
+import threading
+import traceback
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
+from types import FrameType
 
-from ncsm.errors import NcsmError, ScenarioError
+from ncsm import __version__
+from ncsm.errors import NcsmError, OutputError, ScenarioError, echo, echo_name, one_line
 from ncsm.experiments.commands import register as register_experiments
 from ncsm.record import result_record, write_record
-from ncsm.scenario import Scenario, load_scenario
+from ncsm.scenario import SEED_MAX, Scenario, load_scenario
 from ncsm.sim import SimResult, simulate
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line and exit 2, like every other bad input
-        print(f"ncsm: error: {message}", file=sys.stderr)
+        print(f"ncsm: error: {one_line(message)}", file=sys.stderr)
         raise SystemExit(2)
 
 
+class Stopped(KeyboardInterrupt):
+    """SIGTERM, raised where SIGINT raises KeyboardInterrupt, so that both stop a command the same way."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _mm(x: float | None, sign: str = "+") -> str:
+    return "null" if x is None else f"{x:{sign}.3f}"
+
+
 def _summary(rec: dict, result: SimResult) -> str:
-    e = rec["error_mm"]
+    e, pose, th = rec["error_mm"], rec["final_state"]["pose"], rec["final_state"]["theta3"]
     lines = [
         f"status: {rec['status']}   time: {rec['time_s']:.2f} s   samples: {rec['samples_used']}   seed: {rec['seed']}",
-        f"final pose (true): x={rec['final_state']['pose'][0]:.3f} m  y={rec['final_state']['pose'][1]:.3f} m  "
-        f"phi={rec['final_state']['pose'][2]:.3f} rad   theta3={rec['final_state']['theta3']:.4f} rad",
-        f"tip - target (true, mm): normal {e['normal']:+.3f}  tangent_h {e['tangent_h']:+.3f}  "
-        f"tangent_v {e['tangent_v']:+.3f}  |e| {e['norm']:.3f}",
+        f"final pose (true): x={_mm(pose[0], '')} m  y={_mm(pose[1], '')} m  "
+        f"phi={_mm(pose[2], '')} rad   theta3={'null' if th is None else f'{th:.4f}'} rad",
+        f"tip - target (true, mm): normal {_mm(e['normal'])}  tangent_h {_mm(e['tangent_h'])}  "
+        f"tangent_v {_mm(e['tangent_v'])}  |e| {_mm(e['norm'], '')}",
     ]
+    if rec.get("non_finite"):
+        lines.append(f"non-finite values, recorded as null: {', '.join(rec['non_finite'])}")
     if result.scenario.control.base == "open-loop":
         lines.insert(0, "NOTE: base strategy 'open-loop' drives a scripted path and does not aim at the target.")
     return "\n".join(lines)
 
 
+def check_writable_directory(path: Path, option: str = "--out") -> None:
+    """Make ``path`` a directory this process can write files into, or raise OutputError (before any work is done)."""
+    shown = echo_name(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except FileExistsError:
+        raise OutputError(f"{option} {shown}: exists and is not a directory") from None
+    except OSError as e:
+        raise OutputError(f"{option} {shown}: cannot write there ({e.strerror})") from None
+
+
 def _write_outputs(result: SimResult, rec: dict, out: Path, figures: bool) -> None:
-    out.mkdir(parents=True, exist_ok=True)
     write_record(rec, out / "result.json")
     if figures:
         from ncsm import plots  # matplotlib only when figures are asked for
@@ -78,6 +113,7 @@ FRAME_TIMES_S = (0.0, 4.0, 10.0)  # demo pictures: the start, the end of the swe
 def _cmd_demo(args: argparse.Namespace) -> int:
     sc = Scenario()
     out = Path(args.out)
+    check_writable_directory(out)
     if args.plant == "mujoco":
         sc = replace(sc, plant=replace(sc.plant, engine="mujoco"), vision=replace(sc.vision, mode="rendered"))
         print("ncsm demo: default scenario on the MuJoCo plant, its rendered frames through the OpenCV detector "
@@ -108,16 +144,17 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     if args.seed is not None:
-        if args.seed < 0:
-            raise ScenarioError(f"--seed: must be >= 0, got {args.seed}")
+        if not 0 <= args.seed <= SEED_MAX:
+            raise ScenarioError(f"--seed: must be in [0, {SEED_MAX}], got {echo(args.seed)}")
         sc = replace(sc, run=replace(sc.run, seed=args.seed))
+    if args.out:
+        check_writable_directory(Path(args.out))
     result = simulate(sc)
     rec = result_record(result)
     if args.out:
         _write_outputs(result, rec, Path(args.out), figures=True)
     if args.json:
-        json.dump(rec, sys.stdout, indent=2)
-        sys.stdout.write("\n")
+        sys.stdout.write(json.dumps(rec, indent=2, allow_nan=False) + "\n")
     else:
         print(_summary(rec, result))
         if args.out:
@@ -127,6 +164,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="ncsm", description="Nonholonomic camera-space manipulation")
+    p.add_argument("--version", action="version", version=f"ncsm {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     d = sub.add_parser("demo", help="run the default scenario and draw its figures")
     d.add_argument("--out", default="ncsm-demo", help="output directory (default: ./ncsm-demo)")
@@ -143,16 +181,41 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _raise_stopped(signum: int, frame: FrameType | None) -> None:
+    raise Stopped(signum)
+
+
+@contextmanager
+def _sigterm_stops() -> Iterator[None]:
+    """SIGTERM raises ``Stopped`` in the main thread while the command runs (as SIGINT raises KeyboardInterrupt),
+    so a sweep stopped either way shuts its workers down and keeps what it stored."""
+    if threading.current_thread() is not threading.main_thread():  # only the main thread may set handlers
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_stopped)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
+        with _sigterm_stops():
+            return args.func(args)
     except NcsmError as e:
-        print(f"ncsm: error: {e}", file=sys.stderr)
+        print(f"ncsm: error: {one_line(str(e))}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("ncsm: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        signum = e.signum if isinstance(e, Stopped) else signal.SIGINT
+        print(f"ncsm: {'terminated' if signum == signal.SIGTERM else 'interrupted'}", file=sys.stderr)
+        return 128 + signum
+    except Exception as e:  # a bug: say so, after the traceback a bug report needs
+        traceback.print_exc()
+        print(f"ncsm: internal error (a bug in ncsm, not in your input; please report it with the traceback above): "
+              f"{one_line(f'{type(e).__name__}: {e}', 300)}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -18,11 +18,11 @@ from typing import Any
 import numpy as np
 
 from ncsm import __version__
-from ncsm.errors import ScenarioError
+from ncsm.errors import ScenarioError, echo, echo_name
 from ncsm.experiments.errors import SweepError
-from ncsm.scenario import Scenario, draw_trial, load_scenario, scenario_from_dict
+from ncsm.scenario import SEED_MAX, Scenario, draw_trial, load_scenario, scenario_from_dict
 
-SEED_LIMIT = 2**63 - 1  # trial seeds stay below this, so they fit TOML's and SQLite's signed 64-bit integers
+MAX_TRIALS = 100_000  # SeedSequence.spawn and the queued trials are held in memory; 1000 trials take 40 min on 2 cores
 RELATIVE_START_FIELDS = ("start.distance", "start.bearing_deg", "start.heading_deg")
 
 
@@ -53,15 +53,15 @@ class SweepSpec:
 
 def load_spec(path: str | Path, trials: int, base_seed: int | None, overrides: Sequence[str]) -> SweepSpec:
     """Read and check the inputs of ``ncsm sweep``. Raises ScenarioError or SweepError (one line each)."""
-    if trials < 1:
-        raise SweepError(f"--trials: must be >= 1, got {trials}")
+    if not 1 <= trials <= MAX_TRIALS:
+        raise SweepError(f"--trials: must be in [1, {MAX_TRIALS}], got {echo(trials)}")
+    if base_seed is not None and not 0 <= base_seed <= SEED_MAX:
+        raise SweepError(f"--seed: must be in [0, {SEED_MAX}], got {echo(base_seed)}")
     template = load_scenario(path, allow_ranges=True)
     for item in overrides:
         template = apply_override(template, item)
     _check_ranges(template)
-    seed = template.run.seed if base_seed is None else base_seed
-    if not 0 <= seed <= SEED_LIMIT:
-        raise SweepError(f"--seed: must be in [0, {SEED_LIMIT}], got {seed}")
+    seed = template.run.seed if base_seed is None else base_seed  # [run] seed: in range, checked by the loader
     return SweepSpec(template=template, trials=trials, base_seed=seed, source=str(path), overrides=tuple(overrides))
 
 
@@ -70,22 +70,23 @@ def apply_override(template: Scenario, item: str) -> Scenario:
 
     Ranges keep their declared order (it is the draw order); a new range goes last.
     """
+    shown = echo_name(item)
     name, sep, text = item.partition("=")
     table, dot, key = name.strip().partition(".")
     if not sep or not dot or not key:
-        raise ScenarioError(f"--set {item}: expected TABLE.KEY=VALUE, e.g. control.base=arc")
+        raise ScenarioError(f"--set {shown}: expected TABLE.KEY=VALUE, e.g. control.base=arc")
     if table == "camera":
-        raise ScenarioError(f"--set {item}: [[camera]] entries cannot be set from the command line; edit the file")
+        raise ScenarioError(f"--set {shown}: [[camera]] entries cannot be set from the command line; edit the file")
     try:
         value = tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (ValueError, RecursionError):  # not a TOML value (TOMLDecodeError is a ValueError): a bare word
         value = text.strip()
     data = template.to_dict()  # ranges written back into their fields as [lo, hi]
     data.setdefault(table, {})[key] = value
     try:
         updated = scenario_from_dict(data, allow_ranges=True)
     except ScenarioError as e:
-        raise ScenarioError(f"--set {item}: {e}") from None
+        raise ScenarioError(f"--set {shown}: {e}") from None
     order = [path for path, _, _ in template.ranges]
     ranges = sorted(updated.ranges, key=lambda r: order.index(r[0]) if r[0] in order else len(order))
     return replace(updated, ranges=tuple(ranges))
@@ -108,6 +109,6 @@ def trial_scenarios(spec: SweepSpec, trials: Iterable[int]) -> Iterator[tuple[in
 def trial_scenario(template: Scenario, seed_sequence: np.random.SeedSequence) -> Scenario:
     """The template resolved by the generator of ``seed_sequence``: run seed first, then the ranges."""
     rng = np.random.default_rng(seed_sequence)
-    seed = int(rng.integers(0, SEED_LIMIT, endpoint=True))
+    seed = int(rng.integers(0, SEED_MAX, endpoint=True))
     sc = draw_trial(template, rng)
     return replace(sc, run=replace(sc.run, seed=seed))
