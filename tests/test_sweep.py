@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import sqlite3
 import subprocess
@@ -20,11 +21,20 @@ import pandas as pd
 import pytest
 
 from ncsm.cli import main
+from ncsm.experiments.backends import max_local_workers
 from ncsm.experiments.errors import SweepError
 from ncsm.experiments.progress import Progress, format_duration, render_progress, render_summary
 from ncsm.experiments.runner import run_trial
 from ncsm.experiments.spec import load_spec, trial_scenarios
-from ncsm.experiments.store import STORE_FILE, SUMMARY_FILE, SweepStore, read_records, read_runs, read_sweep
+from ncsm.experiments.store import (
+    STORE_FILE,
+    SUMMARY_FILE,
+    SweepStore,
+    check_store,
+    read_records,
+    read_runs,
+    read_sweep,
+)
 from ncsm.experiments.table import COLUMN_NAMES, table_row
 from ncsm.scenario import load_scenario, scenario_from_dict
 
@@ -129,14 +139,21 @@ def test_stored_record_reruns_to_the_same_record(quick, tmp_path):
     [
         ("[start]\ndistanse = [2.0, 5.0]\n", (), "start.distanse: unknown key"),
         ("[start]\ndistance = [5.0, 2.0]\n", (), "start.distance: range [5.0, 2.0] has min > max"),
-        ("[start]\ndistance = [-1.0, 5.0]\n", (), "start.distance: must be > 0, got -1.0"),
+        ("[start]\ndistance = [-1.0, 5.0]\n", (), "start.distance: must be in [0.1, 100] m, got -1.0"),
+        ("[start]\nbearing_deg = [-1e308, 1e308]\n", (), "start.bearing_deg: must be in [-180, 180] deg, got -1e+308"),
+        ("[start]\nbearing_deg = [-100.0, 100.0]\n", (), "start.distance: the cart's outline (platform.outline) starts"),
         ("[run]\nduration_s = [1.0, 2.0]\n", (), "run.duration_s: expected a number"),
         ('[ranges]\n"start.distance" = [2.0, 5.0]\n', (), "[ranges]: unknown table"),
-        ("[start]\npose = [1, 2, 0]\nbearing_deg = [-5.0, 5.0]\n", (), "start.bearing_deg: a range has no effect"),
-        ("", ("--trials", "0"), "--trials: must be >= 1, got 0"),
-        ("", ("--trials", "-3"), "--trials: must be >= 1, got -3"),
+        ("[start]\npose = [-2, 1, 0]\nbearing_deg = [-5.0, 5.0]\n", (), "start.bearing_deg: a range has no effect"),
+        ("", ("--trials", "0"), "--trials: must be in [1, 100000], got 0"),
+        ("", ("--trials", "-3"), "--trials: must be in [1, 100000], got -3"),
+        ("", ("--trials", "1000000000000"), "--trials: must be in [1, 100000], got 1000000000000"),
         ("", ("--seed", "-1"), "--seed: must be in [0, "),
-        ("", ("--workers", "0"), "--workers: must be >= 1, got 0"),
+        ("", ("--workers", "0"), f"--workers: must be in [1, {max_local_workers()}] (4 per CPU of this machine), got 0"),
+        ("", ("--workers", "1000000"), "--workers: must be in [1, "),
+        ("", ("--connect-timeout", "nan"), "--connect-timeout: must be in (0, 3600] s, got nan"),
+        ("", ("--connect-timeout", "inf"), "--connect-timeout: must be in (0, 3600] s, got inf"),
+        ("", ("--set", "run.seed=1180591620717411303424"), "run.seed: must be in [0, 9223372036854775807]"),
         ("", ("--set", "control.base=warp"), "--set control.base=warp: control.base: must be one of"),
         ("", ("--set", "camera.focal_px=900"), "--set camera.focal_px=900: [[camera]] entries cannot be set"),
         ("", ("--set", "nonsense"), "--set nonsense: expected TABLE.KEY=VALUE"),
@@ -199,6 +216,72 @@ def test_a_directory_that_is_not_a_sweep_is_refused(quick, tmp_path, capsys):
     assert "not a sweep store" in capsys.readouterr().err
 
 
+def _rewrite_manifest(con: sqlite3.Connection, change) -> None:
+    manifest = json.loads(con.execute("SELECT value FROM meta").fetchone()[0])
+    change(manifest)
+    con.execute("UPDATE meta SET value = ?", (json.dumps(manifest),))
+
+
+def _damage_page(path: Path, table: str) -> None:
+    """Overwrite the root page of ``table``'s b-tree with garbage (the database file stays a database)."""
+    con = sqlite3.connect(path)
+    (root,) = con.execute("SELECT rootpage FROM sqlite_master WHERE name = ?", (table,)).fetchone()
+    (size,) = con.execute("PRAGMA page_size").fetchone()
+    con.close()
+    data = bytearray(path.read_bytes())
+    data[(root - 1) * size : root * size] = bytes(range(256)) * (size // 256)
+    path.write_bytes(bytes(data))
+
+
+STORE_DAMAGE = {  # what was done to a finished 3-trial store → why it is not a sweep store any more
+    "manifest not JSON": (lambda con: con.execute("UPDATE meta SET value = '{\"identity\": '"), "its manifest is not JSON"),
+    "manifest lacks a key": (lambda con: _rewrite_manifest(con, lambda m: m["identity"].pop("trials")),
+                             "its manifest lacks identity.trials"),
+    "manifest's scenario bad": (lambda con: _rewrite_manifest(con, lambda m: m["identity"]["template"]["run"].update(dt=-1)),
+                                "the scenario in its manifest: run.dt: must be in"),
+    "trials table dropped": (lambda con: con.execute("DROP TABLE trials"), "no trials table"),
+    "records table dropped": (lambda con: con.execute("DROP TABLE records"), "no records table"),
+    "record not JSON": (lambda con: con.execute("UPDATE records SET record = substr(record, 1, 500) WHERE trial = 1"),
+                        "damaged: the record of trial 1 is not JSON"),
+    "record altered": (lambda con: con.execute("UPDATE records SET record = replace(record, '\"timeout\"', '\"engaged\"') "
+                                               "WHERE trial = 2"),
+                       "damaged: the record of trial 2 disagrees with its row"),
+    "record lost": (lambda con: con.execute("DELETE FROM records WHERE trial = 0"), "damaged: trial 0 lacks its row or record"),
+    "records page damaged": (None, "damaged: "),
+}
+
+
+@pytest.fixture(scope="module")
+def finished_store(tmp_path_factory) -> tuple[Path, Path]:
+    d = tmp_path_factory.mktemp("finished")
+    scenario = d / "quick.toml"
+    scenario.write_text(QUICK, encoding="utf-8")
+    assert _sweep(scenario, "--trials", 3, "--out", d / "s") == 0
+    return scenario, d / "s"
+
+
+@pytest.mark.parametrize("damage", list(STORE_DAMAGE))
+def test_a_damaged_store_is_refused_by_report_and_resume(finished_store, tmp_path, capsys, damage):
+    scenario, original = finished_store
+    out = tmp_path / "s"
+    shutil.copytree(original, out)
+    change, why = STORE_DAMAGE[damage]
+    if change is None:
+        _damage_page(out / STORE_FILE, "records")
+    else:
+        con = sqlite3.connect(out / STORE_FILE, isolation_level=None)
+        change(con)
+        con.close()
+    before = (out / STORE_FILE).read_bytes()
+    capsys.readouterr()
+    for argv in (["report", str(out)], ["sweep", str(scenario), "--trials", "3", "--out", str(out)]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and f"{out / STORE_FILE}: not a sweep store ({why}" in err, err
+    assert (out / STORE_FILE).read_bytes() == before  # neither touched it
+    assert not (out / "report.md").exists()
+
+
 def test_a_second_sweep_cannot_write_into_a_running_one(quick, tmp_path):
     spec = load_spec(quick, 2, None, ())
     with SweepStore(tmp_path / "s", spec.manifest()):
@@ -242,8 +325,48 @@ def test_one_and_two_workers_give_identical_trials(quick, tmp_path):
     _assert_same_sweep(tmp_path / "w1", tmp_path / "w2")
 
 
+def _default_sigint() -> None:
+    """In the child before exec: Ctrl-C acts as on a terminal even if the test runner was started with it ignored
+    (as a shell does for a background job), which the child would otherwise inherit."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start(cmd: list[str]) -> subprocess.Popen:
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=_default_sigint)
+
+
+def _children(pid: int) -> list[int]:
+    """Live (not zombie) child processes of ``pid``, from /proc."""
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()  # after "pid (comm)": state, ppid, ...
+        except OSError:  # gone meanwhile
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            kids.append(int(stat.parent.name))
+    return kids
+
+
+def _alive(pids: list[int]) -> list[int]:
+    live = []
+    for pid in pids:
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if state != "Z":
+            live.append(pid)
+    return live
+
+
+def _wait_gone(pids: list[int], timeout_s: float = 30.0) -> list[int]:
+    """Wait until none of ``pids`` lives; return those still alive after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while _alive(pids) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return _alive(pids)
 
 
 def _wait_for_stored(out: Path, proc: subprocess.Popen, at_least: int) -> None:
@@ -293,6 +416,57 @@ def test_ctrl_c_and_kill_9_then_resume_lose_nothing_and_repeat_nothing(quick, tm
     runs = read_runs(out)
     assert [r["trials_run"] for r in runs] == [after_ctrl_c, after_kill - after_ctrl_c, n - after_kill]
     assert all(r["backend"] == "2 local worker processes" and r["wall_s"] > 0 for r in runs)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the parent-death signal is Linux's")
+def test_workers_die_with_the_sweep_when_it_is_killed(quick, tmp_path):
+    """kill -9 of the sweep process alone (not its group): its workers must not live on as orphans."""
+    out = tmp_path / "s"
+    proc = _start([NCSM, "sweep", str(quick), "--trials", "400", "--workers", "2", "--out", str(out)])
+    try:
+        _wait_for_stored(out, proc, 2)
+        workers = _children(proc.pid)
+        assert len(workers) >= 2, workers  # two workers (and multiprocessing's resource tracker)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.communicate(timeout=30)
+        assert _wait_gone(workers) == []
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+def test_sigterm_stops_a_sweep_as_ctrl_c_does(quick, tmp_path):
+    out = tmp_path / "s"
+    proc = _start([NCSM, "sweep", str(quick), "--trials", "400", "--workers", "2", "--out", str(out)])
+    try:
+        _wait_for_stored(out, proc, 3)
+        workers = _children(proc.pid)
+        proc.terminate()  # SIGTERM to the sweep process only, as a batch system or `kill` sends it
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert err.endswith("ncsm: terminated\n") and "Traceback" not in err, err
+    assert _wait_gone(workers, 10.0) == []
+    assert 3 <= _stored(out) < 400
+    check_store(out)  # whole: it resumes like any interrupted sweep
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.3])
+def test_ctrl_c_while_the_workers_start_prints_no_traceback(quick, tmp_path, delay_s):
+    """Ctrl-C (SIGINT to the whole process group) just as the worker processes are being started."""
+    proc = _start([NCSM, "sweep", str(quick), "--trials", "40", "--workers", "2", "--out", str(tmp_path / "s")])
+    try:
+        assert proc.stderr.readline().startswith("ncsm sweep: 40 trials")  # the store is open, workers come next
+        time.sleep(delay_s)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert err.endswith("ncsm: interrupted\n") and "Traceback" not in err, err
 
 
 # ---------------------------------------------------------------- terminal output

@@ -6,8 +6,10 @@ import json
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
 import numpy as np
@@ -119,6 +121,59 @@ def test_scheduler_address_of_an_unknown_kind_exits_2(tmp_path, capsys):
     assert rc == 2
     assert "cannot reach a Dask scheduler (unknown address scheme 'http'" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+@contextmanager
+def _tcp_service(greeting: bytes | None) -> Iterator[str]:
+    """A TCP service on 127.0.0.1 that is not Dask: on each connection it sends ``greeting`` and waits
+    for the client to close, or (None) closes at once. Yields its tcp:// address."""
+    server = socket.create_server(("127.0.0.1", 0))
+    stop = threading.Event()
+
+    def serve() -> None:
+        server.settimeout(0.1)
+        while not stop.is_set():
+            try:
+                conn, _ = server.accept()
+            except TimeoutError:
+                continue
+            with conn:
+                if greeting is not None:
+                    conn.sendall(greeting)
+                    conn.settimeout(5.0)
+                    with suppress(OSError):
+                        conn.recv(1)
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    try:
+        yield f"tcp://127.0.0.1:{server.getsockname()[1]}"
+    finally:
+        stop.set()
+        thread.join(5.0)
+        server.close()
+
+
+@pytest.mark.parametrize(
+    ("greeting", "why"),
+    [
+        (b"", "no Dask handshake within 0.5 s"),  # an HTTP server waits for the request
+        (b"HTTP/1.0 400 Bad Request\r\n\r\n", "its first bytes b'HTTP/1.0' are not a Dask handshake"),
+        (b"SSH-2.0-OpenSSH_9.6\r\n", "its first bytes b'SSH-2.0-' are not a Dask handshake"),
+        (None, "it closed the connection without a Dask handshake"),
+    ],
+)
+def test_a_tcp_service_that_is_not_dask_exits_2_and_writes_nothing(tmp_path, capsys, greeting, why):
+    scenario = tmp_path / "quick.toml"
+    scenario.write_text(QUICK, encoding="utf-8")
+    out = tmp_path / "out"
+    with _tcp_service(greeting) as address:
+        rc = main(["sweep", str(scenario), "--trials", "4", "--scheduler", address, "--connect-timeout", "0.5",
+                   "--out", str(out)])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert err == f"ncsm: error: --scheduler {address}: not a Dask scheduler ({why})\n", err
+    assert not out.exists()
 
 
 def test_workers_and_scheduler_are_exclusive(tmp_path, capsys):

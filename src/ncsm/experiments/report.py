@@ -18,7 +18,7 @@ from ncsm.experiments.stats import (
     wilson_interval,
     within_paper_tolerance,
 )
-from ncsm.experiments.store import SweepData, read_runs, read_sweep
+from ncsm.experiments.store import SweepData, check_store, read_runs, read_sweep
 
 REPORT_FILE = "report.md"
 ERRORS_PNG, TIME_PNG, MAP_PNG = "errors.png", "time_to_engage.png", "convergence_map.png"
@@ -30,6 +30,7 @@ ROW_LABELS = {"normal": "\\|normal\\| (n)", "tangent_h": "\\|tangent_h\\| (t1)",
 def write_report(directory: str | Path) -> tuple[Path, ...]:
     """Write ``report.md`` and its figures into the sweep directory; return the paths written."""
     d = Path(directory)
+    check_store(d)
     data = read_sweep(d)
     paths = []
     if data.table["trial"].size:

@@ -14,12 +14,18 @@ power loss) a trial is either wholly stored or absent; a resumed sweep runs exac
 Only the sweep process writes (workers return records to it); ``DIR/sweep.lock`` keeps a second
 sweep out of the same directory while one runs. The database is in WAL mode, so ``ncsm report``
 and pandas can read it while the sweep is writing.
+
+Every reader checks that the file is a sweep store (its tables, their columns, a well-formed
+manifest); a resumed sweep and ``ncsm report`` also check its integrity (``check_store``: SQLite's
+own check, and every record against its row of the trials table), so a damaged store is refused
+with "not a sweep store (why)" instead of being extended or reported.
 """
 
 from __future__ import annotations
 
 import fcntl
 import json
+import math
 import sqlite3
 import time
 from collections.abc import Iterator
@@ -31,9 +37,11 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from ncsm.errors import NcsmError, ScenarioError
 from ncsm.experiments.errors import SweepError
 from ncsm.experiments.table import COLUMN_NAMES, COLUMNS, table_row
 from ncsm.record import write_record
+from ncsm.scenario import scenario_from_dict
 
 STORE_FILE = "sweep.sqlite"
 LOCK_FILE = "sweep.lock"
@@ -43,6 +51,8 @@ _RUNS_TABLE = (
     "trials_run INTEGER NOT NULL, wall_s REAL NOT NULL)"
 )
 _NUMPY_TYPES = {"INTEGER": np.int64, "REAL": np.float64, "TEXT": np.str_}
+_MANIFEST_KEYS = {"identity": dict, "source": str, "overrides": list}
+_IDENTITY_TYPES = {"template": dict, "ranges": list, "trials": int, "base_seed": int, "ncsm_version": str}
 _IDENTITY_NAMES = {
     "template": "a different scenario (file content or --set options)",
     "ranges": "different ranges",
@@ -98,6 +108,7 @@ class SweepStore:
                 self._con.execute("CREATE TABLE records (trial INTEGER PRIMARY KEY, record TEXT NOT NULL)")
                 self._con.execute("INSERT INTO meta VALUES ('manifest', ?)", (json.dumps(manifest),))
             return
+        _check_integrity(self._con, self.path)
         stored = _read_manifest(self._con, self.path)["identity"]
         for key, what in _IDENTITY_NAMES.items():
             was, now = stored.get(key), manifest["identity"][key]
@@ -125,7 +136,7 @@ class SweepStore:
         marks = ", ".join("?" for _ in COLUMN_NAMES)
         with _transaction(self._con):
             self._con.execute(f"INSERT INTO trials ({', '.join(COLUMN_NAMES)}) VALUES ({marks})", tuple(row.values()))
-            self._con.execute("INSERT INTO records VALUES (?, ?)", (trial, json.dumps(record)))
+            self._con.execute("INSERT INTO records VALUES (?, ?)", (trial, json.dumps(record, allow_nan=False)))
             if self._run is not None:
                 run, start = self._run
                 self._con.execute("UPDATE runs SET trials_run = trials_run + 1, wall_s = ? WHERE run = ?",
@@ -151,40 +162,52 @@ class SweepStore:
 
 def read_sweep(directory: str | Path) -> SweepData:
     """Manifest and trials table of a sweep directory (the sweep may still be running or incomplete)."""
-    path = Path(directory) / STORE_FILE
-    con = _connect(path, create=False)
-    try:
+    with _reading(directory) as (con, path):
         manifest = _read_manifest(con, path)
         rows = con.execute(f"SELECT {', '.join(COLUMN_NAMES)} FROM trials ORDER BY trial").fetchall()
-    finally:
-        con.close()
     columns = list(zip(*rows, strict=True)) if rows else [()] * len(COLUMNS)
-    table = {
-        name: np.array(values, dtype=_NUMPY_TYPES[sql_type.split()[0]])
-        for (name, sql_type, _), values in zip(COLUMNS, columns, strict=True)
-    }
+    try:
+        table = {
+            name: np.array(values, dtype=_NUMPY_TYPES[sql_type.split()[0]])
+            for (name, sql_type, _), values in zip(COLUMNS, columns, strict=True)
+        }
+    except (TypeError, ValueError) as e:  # a NULL or a text where a number belongs
+        raise SweepError(f"{path}: not a sweep store (a trials column holds a value of the wrong type: {e})") from None
     return SweepData(manifest=manifest, table=table)
 
 
 def read_records(directory: str | Path) -> dict[int, dict[str, Any]]:
     """Every stored result record, by trial index (ascending)."""
-    path = Path(directory) / STORE_FILE
-    con = _connect(path, create=False)
-    try:
-        return {k: json.loads(text) for k, text in con.execute("SELECT trial, record FROM records ORDER BY trial")}
-    finally:
-        con.close()
+    with _reading(directory) as (con, path):
+        return {k: _parse_record(k, text, path) for k, text in con.execute("SELECT trial, record FROM records ORDER BY trial")}
 
 
 def read_runs(directory: str | Path) -> list[dict[str, Any]]:
     """The runs log (oldest first) of the invocations that stored at least one trial; [] for older stores."""
-    path = Path(directory) / STORE_FILE
-    con = _connect(path, create=False)
-    try:
+    with _reading(directory) as (con, _):
         if con.execute("SELECT name FROM sqlite_master WHERE name = 'runs'").fetchone() is None:
             return []
         rows = con.execute("SELECT started_utc, backend, trials_run, wall_s FROM runs WHERE trials_run > 0 ORDER BY run")
         return [{"started_utc": t, "backend": b, "trials_run": n, "wall_s": w} for t, b, n, w in rows]
+
+
+def check_store(directory: str | Path) -> None:
+    """Raise SweepError ("not a sweep store (why)") unless the directory's store is whole: SQLite's integrity
+    check passes and every stored record parses and agrees with its row of the trials table."""
+    with _reading(directory) as (con, path):
+        _check_integrity(con, path)
+
+
+@contextmanager
+def _reading(directory: str | Path) -> Iterator[tuple[sqlite3.Connection, Path]]:
+    """An open connection to an existing store whose tables are a sweep store's; SQLite errors become SweepError."""
+    path = Path(directory) / STORE_FILE
+    con = _connect(path, create=False)
+    try:
+        _check_schema(con, path)
+        yield con, path
+    except sqlite3.DatabaseError as e:
+        raise SweepError(f"{path}: not a sweep store ({e})") from None
     finally:
         con.close()
 
@@ -200,12 +223,91 @@ def _connect(path: Path, create: bool) -> sqlite3.Connection:
     return con
 
 
+def _check_schema(con: sqlite3.Connection, path: Path) -> None:
+    tables = {name for (name,) in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    for name in ("meta", "trials", "records"):
+        if name not in tables:
+            raise SweepError(f"{path}: not a sweep store (no {name} table)")
+    columns = tuple(row[1] for row in con.execute("PRAGMA table_info(trials)"))
+    if columns != COLUMN_NAMES:
+        raise SweepError(f"{path}: not a sweep store (its trials table has other columns than this ncsm's)")
+
+
+def _check_integrity(con: sqlite3.Connection, path: Path) -> None:
+    """SQLite's integrity check, then every record against its row of the trials table (damage to either shows)."""
+    _check_schema(con, path)
+    try:
+        problems = [line for (msg,) in con.execute("PRAGMA integrity_check(5)") for line in msg.splitlines()
+                    if not line.startswith("***")]
+        if problems != ["ok"]:
+            raise SweepError(f"{path}: not a sweep store (damaged: {problems[0]})")
+        rows = {row[0]: row for row in con.execute(f"SELECT {', '.join(COLUMN_NAMES)} FROM trials")}
+        trials = set()
+        for k, text in con.execute("SELECT trial, record FROM records"):
+            trials.add(k)
+            record = _parse_record(k, text, path)
+            try:
+                row = tuple(table_row(k, record).values())
+            except (NcsmError, KeyError, TypeError, ValueError, IndexError):
+                raise SweepError(f"{path}: not a sweep store (damaged: the record of trial {k} is not a result record)") from None
+            if k not in rows or not _same_row(row, rows[k]):
+                raise SweepError(f"{path}: not a sweep store (damaged: the record of trial {k} disagrees with its row)")
+    except sqlite3.DatabaseError as e:
+        raise SweepError(f"{path}: not a sweep store (damaged: {e})") from None
+    if trials != set(rows):
+        raise SweepError(f"{path}: not a sweep store (damaged: trial {min(set(rows) ^ trials)} lacks its row or record)")
+
+
+def _same_row(a: tuple, b: tuple) -> bool:
+    """Rows equal value by value: a NaN is stored as NULL, and floats recomputed on another machine may differ
+    in their last bits (its libm), so they agree to 1e-9 relative."""
+    return all(_same_value(x, y) for x, y in zip(a, b, strict=True))
+
+
+def _same_value(x: Any, y: Any) -> bool:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return y is None
+    if isinstance(x, float) and isinstance(y, float):
+        return math.isclose(x, y, rel_tol=1e-9, abs_tol=1e-12)
+    return x == y
+
+
+def _parse_record(trial: int, text: str, path: Path) -> dict[str, Any]:
+    try:
+        record = json.loads(text)
+    except (TypeError, ValueError):
+        raise SweepError(f"{path}: not a sweep store (damaged: the record of trial {trial} is not JSON)") from None
+    if not isinstance(record, dict):
+        raise SweepError(f"{path}: not a sweep store (damaged: the record of trial {trial} is not a JSON object)")
+    return record
+
+
 def _read_manifest(con: sqlite3.Connection, path: Path) -> dict[str, Any]:
+    """The stored manifest, checked to have the keys and types ``SweepSpec.manifest`` writes."""
     try:
         (text,) = con.execute("SELECT value FROM meta WHERE key = 'manifest'").fetchone()
     except (sqlite3.DatabaseError, TypeError):
         raise SweepError(f"{path}: not a sweep store (no manifest)") from None
-    return json.loads(text)
+    try:
+        manifest = json.loads(text)
+    except (TypeError, ValueError):
+        raise SweepError(f"{path}: not a sweep store (its manifest is not JSON)") from None
+    kinds = {**_MANIFEST_KEYS, **{f"identity.{k}": t for k, t in _IDENTITY_TYPES.items()}}
+    for key, kind in kinds.items():
+        parent, _, leaf = key.rpartition(".")
+        holder = manifest.get(parent) if parent else manifest
+        if not isinstance(holder, dict) or not isinstance(holder.get(leaf), kind):
+            raise SweepError(f"{path}: not a sweep store (its manifest lacks {key})")
+    identity = manifest["identity"]
+    try:
+        scenario_from_dict(identity["template"], allow_ranges=True)
+    except ScenarioError as e:
+        raise SweepError(f"{path}: not a sweep store (the scenario in its manifest: {e})") from None
+    for r in identity["ranges"]:
+        if not (isinstance(r, list) and len(r) == 3 and isinstance(r[0], str)
+                and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in r[1:])):
+            raise SweepError(f"{path}: not a sweep store (its manifest's ranges are not [field, lo, hi])")
+    return manifest
 
 
 @contextmanager
