@@ -86,6 +86,13 @@ def test_out_in_a_read_only_directory_is_refused_before_the_run(short, tmp_path,
         ro.chmod(0o700)
 
 
+def test_an_output_file_that_cannot_be_written_after_the_run_exits_2(short, tmp_path, capsys):
+    out = tmp_path / "o"
+    (out / "result.json").mkdir(parents=True)  # the directory is writable, the file's place is taken
+    assert main(["run", str(short), "--out", str(out)]) == 2
+    assert _one_error_line(capsys) == f"ncsm: error: --out {out}: cannot write {out / 'result.json'} (Is a directory)"
+
+
 def test_out_in_a_new_nested_directory_is_made(short, tmp_path, capsys):
     out = tmp_path / "a" / "b"
     assert main(["run", str(short), "--out", str(out)]) == 0

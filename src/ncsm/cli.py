@@ -76,13 +76,16 @@ def check_writable_directory(path: Path, option: str = "--out") -> None:
 
 
 def _write_outputs(result: SimResult, rec: dict, out: Path, figures: bool) -> None:
-    write_record(rec, out / "result.json")
-    if figures:
-        from ncsm import plots  # matplotlib only when figures are asked for
+    try:
+        write_record(rec, out / "result.json")
+        if figures:
+            from ncsm import plots  # matplotlib only when figures are asked for
 
-        plots.top_view(result, out / "top_view.png")
-        plots.camera_space(result, out / "camera_space.png")
-        plots.history(result, out / "history.png")
+            plots.top_view(result, out / "top_view.png")
+            plots.camera_space(result, out / "camera_space.png")
+            plots.history(result, out / "history.png")
+    except OSError as e:  # checked writable before the run; something changed there since
+        raise OutputError(f"--out {echo_name(out)}: cannot write {echo_name(e.filename2 or e.filename or 'there')} ({e.strerror})") from None
 
 
 def _save_frames(saved: dict[str, tuple], names: list[str], folder: Path) -> None:

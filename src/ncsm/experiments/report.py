@@ -8,7 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ncsm.errors import echo_name
 from ncsm.experiments import figures
+from ncsm.experiments.errors import SweepError
 from ncsm.experiments.progress import format_duration
 from ncsm.experiments.stats import (
     PAPER_TOLERANCE_MM,
@@ -32,13 +34,17 @@ def write_report(directory: str | Path) -> tuple[Path, ...]:
     d = Path(directory)
     check_store(d)
     data = read_sweep(d)
+    runs = read_runs(d)
     paths = []
-    if data.table["trial"].size:
-        for name, draw in FIGURES.items():
-            draw(data.table, d / name)
-            paths.append(d / name)
     report = d / REPORT_FILE
-    report.write_text(report_markdown(data, str(d), read_runs(d)), encoding="utf-8")
+    try:
+        if data.table["trial"].size:
+            for name, draw in FIGURES.items():
+                draw(data.table, d / name)
+                paths.append(d / name)
+        report.write_text(report_markdown(data, str(d), runs), encoding="utf-8")
+    except OSError as e:
+        raise SweepError(f"{echo_name(d)}: cannot write the report there ({e.strerror})") from None
     return (report, *paths)
 
 
