@@ -51,7 +51,7 @@ def test_wilson_interval_rejects_impossible_counts():
 
 def test_tolerance_of_known_values():
     t = tolerance(np.array([-1.0, 2.0, -3.0, 4.0]))
-    assert (t.n, t.mean, t.max) == (4, 2.5, 4.0)
+    assert (t.n, t.mean, t.max) == (4, 2.5, 4.0)  # sums of small integers: exact in any order
     assert t.std == pytest.approx(np.sqrt(5.0 / 3.0))  # sample std of 1, 2, 3, 4
     assert t.p95 == pytest.approx(3.85)  # 3 + 0.95 · (4 − 3) at rank 0.95 · 3 = 2.85
     empty = tolerance(np.array([]))
@@ -88,15 +88,15 @@ def test_tolerance_table_equals_numpy_over_engaged_trials(sweep_dir):
     for j, label in enumerate(("normal", "tangent_h", "tangent_v")):
         a = np.abs(errors[engaged, j])
         t = tol[label]
-        assert (t.n, t.mean, t.std, t.p95, t.max) == (
-            engaged.sum(), np.mean(a), np.std(a, ddof=1), np.percentile(a, 95), np.max(a)
-        )
+        assert (t.n, t.max) == (engaged.sum(), np.max(a))  # a count and a copy: exact
+        # sums: numpy's SIMD reduction may group terms by memory alignment, so agree to rounding, not bit for bit
+        assert (t.mean, t.std, t.p95) == pytest.approx((np.mean(a), np.std(a, ddof=1), np.percentile(a, 95)), rel=1e-12)
     inside = engaged & (np.abs(errors) <= [2.0, 0.5, 0.5]).all(axis=1)
     assert within_paper_tolerance(read_sweep(out).table) == inside.sum()
     summary = sweep_summary(read_sweep(out).table, N)
     assert (summary["finished"], summary["engaged"], summary["within_paper_tolerance"]) == (N, engaged.sum(), inside.sum())
     assert summary["success_rate_wilson_95"] == list(wilson_interval(int(engaged.sum()), N))
-    assert summary["tolerance_mm"]["tangent_v"]["max"] == np.max(np.abs(errors[engaged, 2]))
+    assert summary["tolerance_mm"]["tangent_v"]["max"] == np.max(np.abs(errors[engaged, 2]))  # a copy: exact
 
 
 def _row(text: str, label: str) -> list[str]:

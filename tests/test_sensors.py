@@ -83,7 +83,7 @@ def test_latency_delivers_exactly_latency_after_capture_and_frames_at_rate():
     for step, s in got:
         assert step * dt == pytest.approx(s.t_taken + 0.1, abs=1e-12)
         assert s.t_delivered == pytest.approx(s.t_taken + 0.1, abs=1e-12)
-        assert s.encoders.t == s.t_taken
+        assert s.encoders.t == s.t_taken  # one reading of the clock, stored twice: exact
         # encoders taken at the same instant as the image
         assert s.encoders.wheel_angles[0] == pytest.approx(round(s.t_taken / dt) * 0.01)
     taken = np.array([s.t_taken for _, s in got])
