@@ -85,7 +85,8 @@ def _write_outputs(result: SimResult, rec: dict, out: Path, figures: bool) -> No
             plots.camera_space(result, out / "camera_space.png")
             plots.history(result, out / "history.png")
     except OSError as e:  # checked writable before the run; something changed there since
-        raise OutputError(f"--out {echo_name(out)}: cannot write {echo_name(e.filename2 or e.filename or 'there')} ({e.strerror})") from None
+        name = echo_name(e.filename2 or e.filename or "there")
+        raise OutputError(f"--out {echo_name(out)}: cannot write {name} ({e.strerror})") from None
 
 
 def _save_frames(saved: dict[str, tuple], names: list[str], folder: Path) -> None:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import codecs
 import dataclasses
+import functools
 import inspect
 import math
 import tomllib
@@ -488,7 +489,7 @@ def _build(cls: type, table: dict[str, Any], path: str, allow_ranges: bool, rang
     if not isinstance(table, dict):
         raise ScenarioError(f"[{path}]: must be a table")
     known = {f.name: f for f in fields(cls)}
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     values: dict[str, Any] = {}
     for key, raw in table.items():
         if key not in known:
@@ -510,6 +511,12 @@ def _build(cls: type, table: dict[str, Any], path: str, allow_ranges: bool, rang
         _check(value, f.metadata, fpath)
         values[key] = value
     return cls(**values)
+
+
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    """The evaluated field annotations of a table class (evaluating them is most of a load's time: once each)."""
+    return typing.get_type_hints(cls)
 
 
 def _convert(raw: Any, tp: Any, path: str) -> Any:

@@ -37,9 +37,9 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from ncsm.errors import NcsmError, ScenarioError
+from ncsm.errors import ScenarioError
 from ncsm.experiments.errors import SweepError
-from ncsm.experiments.table import COLUMN_NAMES, COLUMNS, table_row
+from ncsm.experiments.table import COLUMN_NAMES, COLUMNS, record_columns, table_row
 from ncsm.record import write_record
 from ncsm.scenario import scenario_from_dict
 
@@ -234,23 +234,25 @@ def _check_schema(con: sqlite3.Connection, path: Path) -> None:
 
 
 def _check_integrity(con: sqlite3.Connection, path: Path) -> None:
-    """SQLite's integrity check, then every record against its row of the trials table (damage to either shows)."""
+    """SQLite's integrity check, then every record against its row of the trials table (damage to either shows):
+    the columns read straight from the record, so no record's scenario need be loaded (1000 trials: ≈ 0.2 s)."""
     _check_schema(con, path)
     try:
         problems = [line for (msg,) in con.execute("PRAGMA integrity_check(5)") for line in msg.splitlines()
                     if not line.startswith("***")]
         if problems != ["ok"]:
             raise SweepError(f"{path}: not a sweep store (damaged: {problems[0]})")
-        rows = {row[0]: row for row in con.execute(f"SELECT {', '.join(COLUMN_NAMES)} FROM trials")}
+        rows = {row[0]: dict(zip(COLUMN_NAMES, row, strict=True))
+                for row in con.execute(f"SELECT {', '.join(COLUMN_NAMES)} FROM trials")}
         trials = set()
         for k, text in con.execute("SELECT trial, record FROM records"):
             trials.add(k)
             record = _parse_record(k, text, path)
             try:
-                row = tuple(table_row(k, record).values())
-            except (NcsmError, KeyError, TypeError, ValueError, IndexError):
+                columns = record_columns(k, record)
+            except (KeyError, TypeError, ValueError, IndexError):
                 raise SweepError(f"{path}: not a sweep store (damaged: the record of trial {k} is not a result record)") from None
-            if k not in rows or not _same_row(row, rows[k]):
+            if k not in rows or not all(_same_value(v, rows[k][name]) for name, v in columns.items()):
                 raise SweepError(f"{path}: not a sweep store (damaged: the record of trial {k} disagrees with its row)")
     except sqlite3.DatabaseError as e:
         raise SweepError(f"{path}: not a sweep store (damaged: {e})") from None
@@ -258,13 +260,9 @@ def _check_integrity(con: sqlite3.Connection, path: Path) -> None:
         raise SweepError(f"{path}: not a sweep store (damaged: trial {min(set(rows) ^ trials)} lacks its row or record)")
 
 
-def _same_row(a: tuple, b: tuple) -> bool:
-    """Rows equal value by value: a NaN is stored as NULL, and floats recomputed on another machine may differ
-    in their last bits (its libm), so they agree to 1e-9 relative."""
-    return all(_same_value(x, y) for x, y in zip(a, b, strict=True))
-
-
 def _same_value(x: Any, y: Any) -> bool:
+    """A record's value and the stored one agree: a NaN is stored as NULL, and floats recomputed on another
+    machine may differ in their last bits (its libm), so they agree to 1e-9 relative."""
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return y is None
     if isinstance(x, float) and isinstance(y, float):

@@ -53,6 +53,24 @@ def table_row(trial: int, record: dict[str, Any]) -> dict[str, Any]:
     offset = np.array([x, y]) - sc.target.B[:2]
     forward = np.array([math.cos(phi), math.sin(phi)])
     relative = sc.start.pose is None
+    start = {
+        "start_distance_m": sc.start.distance if relative else math.nan,
+        "start_bearing_deg": sc.start.bearing_deg if relative else math.nan,
+        "start_heading_deg": sc.start.heading_deg if relative else math.nan,
+        "start_x_m": x,
+        "start_y_m": y,
+        "start_phi_rad": phi,
+        "start_n_m": float(offset @ n_h),
+        "start_t1_m": float(offset @ t1),
+        "start_dir_n": float(forward @ n_h),
+        "start_dir_t1": float(forward @ t1),
+    }
+    row = {**record_columns(trial, record), **start}
+    return {name: row[name] for name in COLUMN_NAMES}
+
+
+def record_columns(trial: int, record: dict[str, Any]) -> dict[str, Any]:
+    """The columns of ``table_row`` read straight from the record (no scenario to load: cheap to check)."""
     err = record["error_mm"]
     final = record["final_state"]
     return {
@@ -66,17 +84,7 @@ def table_row(trial: int, record: dict[str, Any]) -> dict[str, Any]:
         "error_norm_mm": err["norm"],
         "time_s": record["time_s"],
         "samples_used": record["samples_used"],
-        "start_distance_m": sc.start.distance if relative else math.nan,
-        "start_bearing_deg": sc.start.bearing_deg if relative else math.nan,
-        "start_heading_deg": sc.start.heading_deg if relative else math.nan,
         "target_height_m": record["target"][2],
-        "start_x_m": x,
-        "start_y_m": y,
-        "start_phi_rad": phi,
-        "start_n_m": float(offset @ n_h),
-        "start_t1_m": float(offset @ t1),
-        "start_dir_n": float(forward @ n_h),
-        "start_dir_t1": float(forward @ t1),
         "final_x_m": final["pose"][0],
         "final_y_m": final["pose"][1],
         "final_phi_rad": final["pose"][2],
