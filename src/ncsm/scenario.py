@@ -1,8 +1,9 @@
 """Scenario files: TOML → frozen, validated dataclasses (DESIGN.md §3).
 
-Every field carries its unit, its meaning and its check in the dataclass
-metadata; the loader, the validator and the README's field reference all read
-that one place (``reference_markdown`` renders it). The empty file is the
+Every field carries its unit, its meaning, its range (every number has one) and
+its check in the dataclass metadata; the loader, the validator and the field
+reference in docs/scenario.md all read that one place (``reference_markdown``
+renders it). The empty file is the
 default scenario. Truth lives here (``platform``, ``motors``, ``arm``,
 ``cameras``, ``target``); what the controller believes is built from it and
 ``[model]`` by ``ncsm.belief.make_belief`` and never shares an object with it.
