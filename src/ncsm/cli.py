@@ -42,18 +42,19 @@ class Stopped(KeyboardInterrupt):
         self.signum = signum
 
 
-def _mm(x: float | None, sign: str = "+") -> str:
-    return "null" if x is None else f"{x:{sign}.3f}"
+def _shown(x: float | None, fmt: str) -> str:
+    """A record's number as the summary prints it; null (a non-finite value in the record) as is."""
+    return "null" if x is None else format(x, fmt)
 
 
 def _summary(rec: dict, result: SimResult) -> str:
     e, pose, th = rec["error_mm"], rec["final_state"]["pose"], rec["final_state"]["theta3"]
     lines = [
         f"status: {rec['status']}   time: {rec['time_s']:.2f} s   samples: {rec['samples_used']}   seed: {rec['seed']}",
-        f"final pose (true): x={_mm(pose[0], '')} m  y={_mm(pose[1], '')} m  "
-        f"phi={_mm(pose[2], '')} rad   theta3={'null' if th is None else f'{th:.4f}'} rad",
-        f"tip - target (true, mm): normal {_mm(e['normal'])}  tangent_h {_mm(e['tangent_h'])}  "
-        f"tangent_v {_mm(e['tangent_v'])}  |e| {_mm(e['norm'], '')}",
+        f"final pose (true): x={_shown(pose[0], '.3f')} m  y={_shown(pose[1], '.3f')} m  "
+        f"phi={_shown(pose[2], '.3f')} rad   theta3={_shown(th, '.4f')} rad",
+        f"tip - target (true, mm): normal {_shown(e['normal'], '+.3f')}  tangent_h {_shown(e['tangent_h'], '+.3f')}  "
+        f"tangent_v {_shown(e['tangent_v'], '+.3f')}  |e| {_shown(e['norm'], '.3f')}",
     ]
     if rec.get("non_finite"):
         lines.append(f"non-finite values, recorded as null: {', '.join(rec['non_finite'])}")
@@ -62,17 +63,17 @@ def _summary(rec: dict, result: SimResult) -> str:
     return "\n".join(lines)
 
 
-def check_writable_directory(path: Path, option: str = "--out") -> None:
-    """Make ``path`` a directory this process can write files into, or raise OutputError (before any work is done)."""
+def check_writable_directory(path: Path) -> None:
+    """Make ``path`` (an ``--out``) a directory this process can write files into, or raise OutputError."""
     shown = echo_name(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=path):
             pass
     except FileExistsError:
-        raise OutputError(f"{option} {shown}: exists and is not a directory") from None
+        raise OutputError(f"--out {shown}: exists and is not a directory") from None
     except OSError as e:
-        raise OutputError(f"{option} {shown}: cannot write there ({e.strerror})") from None
+        raise OutputError(f"--out {shown}: cannot write there ({e.strerror})") from None
 
 
 def _write_outputs(result: SimResult, rec: dict, out: Path, figures: bool) -> None:
