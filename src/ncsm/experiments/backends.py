@@ -4,9 +4,10 @@ A backend maps a function over keyed items and yields ``(key, result)`` pairs as
 (in completion order, not submission order). The sweep loop consumes them one at a time, so the
 store is written by one process only, whatever the backend.
 
-Local workers never outlive the sweep and never see Ctrl-C: they start with SIGINT blocked and
-then ignore it (the parent alone stops the sweep, on SIGINT or SIGTERM), and on Linux the kernel
-kills each worker when the sweep process dies, even by ``kill -9`` (``PR_SET_PDEATHSIG``).
+Local workers never outlive the sweep and never see Ctrl-C: they start with SIGINT and SIGTERM
+blocked and then ignore SIGINT (the parent alone stops the sweep, on SIGINT or SIGTERM), and on
+Linux the kernel kills each worker when the sweep process dies, even by ``kill -9``
+(``PR_SET_PDEATHSIG``).
 """
 
 from __future__ import annotations
