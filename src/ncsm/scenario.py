@@ -271,7 +271,7 @@ class Control:
         "servo-trace", "", "base strategy: the paper's three, or 'open-loop' (a scripted drive that does not aim)"
     )
     arm: Literal["csm"] = fld("csm", "", "arm strategy: pure CSM (estimate C, solve θ3, upgrade the plan on-line)")
-    rate_hz: float = fld(100.0, "Hz", "control update rate (commands are held between updates)", (1.0, 1e4))
+    rate_hz: float = fld(100.0, "Hz", "control update rate (commands are held between updates)", (1.0, 1000.0))
     speed: float = fld(0.3, "m/s", "cruise speed of the cart", (0.01, 10.0))
     yaw_rate: float = fld(0.5, "rad/s", "largest commanded yaw rate of the cart", (0.01, 20.0))
     reduction: Literal["normal", "pinv"] = fld(
