@@ -132,10 +132,9 @@ def test_start_pose_relative_to_target_geometry():
         parse_scenario("[start]\ndistance = 3.0\nbearing_deg = 90\nheading_deg = 10\n")
 
 
-@pytest.mark.parametrize("doc", ["docs/scenario.md", "README.md"])
-def test_reference_markdown_is_in_the_docs(doc: str):
-    """The field reference is the generated one (so docs cannot go stale; `make docs` fixes it)."""
-    assert reference_markdown() in (ROOT / doc).read_text(encoding="utf-8")
+def test_reference_markdown_is_in_the_docs():
+    """docs/scenario.md's field reference is the generated one (so docs cannot go stale; `make docs` fixes it)."""
+    assert reference_markdown() in (ROOT / "docs" / "scenario.md").read_text(encoding="utf-8")
 
 
 def test_default_scenario_file_is_the_default():

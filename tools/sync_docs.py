@@ -1,6 +1,5 @@
 """Regenerate the generated parts of the docs from the code: the scenario reference in docs/scenario.md
-(and in the README while it still holds one) and scenarios/default.toml (the default scenario written
-out in full). Run: `make docs`."""
+and scenarios/default.toml (the default scenario written out in full). Run: `make docs`."""
 
 from __future__ import annotations
 
@@ -11,7 +10,7 @@ from ncsm.scenario import Scenario, reference_markdown
 
 ROOT = Path(__file__).resolve().parents[1]
 START, END = "<!-- scenario-reference:start -->", "<!-- scenario-reference:end -->"
-REFERENCE_FILES = ("docs/scenario.md", "README.md")
+REFERENCE = ROOT / "docs" / "scenario.md"
 
 
 def _toml_value(v: object) -> str:
@@ -44,9 +43,7 @@ def with_reference(text: str) -> str:
 
 
 def main() -> None:
-    for name in REFERENCE_FILES:
-        path = ROOT / name
-        path.write_text(with_reference(path.read_text(encoding="utf-8")), encoding="utf-8")
+    REFERENCE.write_text(with_reference(REFERENCE.read_text(encoding="utf-8")), encoding="utf-8")
     (ROOT / "scenarios" / "default.toml").write_text(default_toml(), encoding="utf-8")
 
 
