@@ -8,7 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ncsm.errors import echo_name
 from ncsm.experiments import figures
+from ncsm.experiments.errors import SweepError
 from ncsm.experiments.progress import format_duration
 from ncsm.experiments.stats import (
     PAPER_TOLERANCE_MM,
@@ -18,7 +20,7 @@ from ncsm.experiments.stats import (
     wilson_interval,
     within_paper_tolerance,
 )
-from ncsm.experiments.store import SweepData, read_runs, read_sweep
+from ncsm.experiments.store import SweepData, check_store, read_runs, read_sweep
 
 REPORT_FILE = "report.md"
 ERRORS_PNG, TIME_PNG, MAP_PNG = "errors.png", "time_to_engage.png", "convergence_map.png"
@@ -30,14 +32,19 @@ ROW_LABELS = {"normal": "\\|normal\\| (n)", "tangent_h": "\\|tangent_h\\| (t1)",
 def write_report(directory: str | Path) -> tuple[Path, ...]:
     """Write ``report.md`` and its figures into the sweep directory; return the paths written."""
     d = Path(directory)
+    check_store(d)
     data = read_sweep(d)
+    runs = read_runs(d)
     paths = []
-    if data.table["trial"].size:
-        for name, draw in FIGURES.items():
-            draw(data.table, d / name)
-            paths.append(d / name)
     report = d / REPORT_FILE
-    report.write_text(report_markdown(data, str(d), read_runs(d)), encoding="utf-8")
+    try:
+        if data.table["trial"].size:
+            for name, draw in FIGURES.items():
+                draw(data.table, d / name)
+                paths.append(d / name)
+        report.write_text(report_markdown(data, str(d), runs), encoding="utf-8")
+    except OSError as e:
+        raise SweepError(f"{echo_name(d)}: cannot write the report there ({e.strerror})") from None
     return (report, *paths)
 
 
