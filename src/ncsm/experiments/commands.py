@@ -1,17 +1,22 @@
-"""`ncsm sweep` and `ncsm report` sub-commands (registered into the CLI's parser). Parse, call, print."""
+"""`ncsm sweep`, `ncsm report` and `ncsm rerun` sub-commands (registered into the CLI's parser). Parse, call, print."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
 from ncsm.experiments.backends import open_backend
+from ncsm.experiments.errors import SweepError
 from ncsm.experiments.progress import ProgressBar, render_summary
 from ncsm.experiments.report import write_report
 from ncsm.experiments.runner import run_sweep
 from ncsm.experiments.spec import load_spec
-from ncsm.experiments.store import SweepStore
+from ncsm.experiments.store import SweepStore, read_records
+from ncsm.record import result_record
+from ncsm.scenario import scenario_from_dict
+from ncsm.sim import simulate
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,9 +34,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for the scheduler and its first worker (default 10)")
     s.set_defaults(func=_cmd_sweep)
-    r = sub.add_parser("report", help="report.md and figures from a sweep directory")
-    r.add_argument("directory", help="the sweep directory (ncsm sweep --out)")
+    r = sub.add_parser("report", help="report.md and figures (and an interactive report.html) from sweep directories")
+    r.add_argument("directories", nargs="+", metavar="DIR", help="sweep directories (ncsm sweep --out); several are compared")
+    r.add_argument("--out", default=None, metavar="DIR",
+                   help="where the report goes (default: the sweep directory when one is given; required with several)")
+    r.add_argument("--html", action="store_true", help="also write report.html: interactive, self-contained (opens offline)")
     r.set_defaults(func=_cmd_report)
+    rr = sub.add_parser("rerun", help="re-run one stored trial of a sweep alone and compare with its stored record")
+    rr.add_argument("directory", help="the sweep directory (ncsm sweep --out)")
+    rr.add_argument("--trial", type=int, required=True, help="the trial index k")
+    rr.add_argument("--json", action="store_true", help="print only the re-run's result record as JSON")
+    rr.add_argument("--out", default=None, help="directory for result.json and the run's figures")
+    rr.set_defaults(func=_cmd_rerun)
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
@@ -51,6 +65,36 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    paths = write_report(args.directory)
+    paths = write_report(args.directories, args.out, args.html)
     print(f"wrote {paths[0]}" + (f" and {', '.join(p.name for p in paths[1:])}" if len(paths) > 1 else ""))
     return 0
+
+
+def _cmd_rerun(args: argparse.Namespace) -> int:
+    records = read_records(args.directory)
+    if args.trial not in records:
+        which = f"{len(records)} stored, {min(records)} … {max(records)}" if records else "none stored yet"
+        raise SweepError(f"--trial: trial {args.trial} is not stored in {args.directory} ({which})")
+    stored = records[args.trial]
+    result = simulate(scenario_from_dict(stored["scenario"]))
+    rec = result_record(result)
+    if args.out:
+        from ncsm.cli import _write_outputs  # the files of `ncsm run --out` (cli imports this module first)
+
+        _write_outputs(result, rec, Path(args.out), figures=True)
+    differ = [key for key in stored.keys() | rec.keys() if stored.get(key) != rec.get(key)]
+    verdict = "identical to the stored record" if not differ else (
+        f"differs from the stored record in {', '.join(sorted(differ))} (stored by ncsm {stored.get('ncsm_version', '?')}, "
+        f"re-run by {rec['ncsm_version']})")
+    e = rec["error_mm"]
+    line = (f"trial {args.trial} of {args.directory} re-run: {rec['status']} at {rec['time_s']:.2f} s (simulated), "
+            f"tip − target (mm): normal {e['normal']:+.3f}, tangent_h {e['tangent_h']:+.3f}, "
+            f"tangent_v {e['tangent_v']:+.3f}, |e| {e['norm']:.3f}; {verdict}")
+    if args.json:
+        json.dump(rec, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        print(line, file=sys.stderr)
+    else:
+        print(line + (f"\nwrote {args.out}/result.json and figures" if args.out else ""))
+    return 0
+
