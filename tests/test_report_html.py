@@ -14,6 +14,7 @@ import pytest
 
 from ncsm.cli import main
 from ncsm.experiments.html_report import MAP_CUSTOMDATA
+from ncsm.experiments.report import write_report
 from ncsm.experiments.stats import ERROR_COLUMNS, PAPER_TOLERANCE_MM, wilson_interval
 from ncsm.experiments.store import read_sweep
 from ncsm.experiments.sweeps import rerun_command, sweep_labels
@@ -232,3 +233,10 @@ def test_labels_are_the_shortest_distinct_path_tails(tmp_path):
     assert sweep_labels([tmp_path / "s" / "arc", tmp_path / "s" / "servo-trace"]) == ("arc", "servo-trace")
     assert sweep_labels([tmp_path / "a" / "run", tmp_path / "b" / "run"]) == ("a/run", "b/run")
     assert sweep_labels([tmp_path / "x"]) == ("x",)
+
+
+def test_write_report_wants_a_sequence_of_directories(tmp_path):
+    d = synthetic_sweep(tmp_path / "one", 3, finished=0)  # nothing to draw: fast
+    with pytest.raises(TypeError, match="pass \\[path\\]"):
+        write_report(str(d))
+    assert write_report([d])[0] == d / "report.md"

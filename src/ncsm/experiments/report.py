@@ -33,6 +33,8 @@ def write_report(directories: Sequence[str | Path], out: str | Path | None = Non
     ``out`` defaults to the sweep directory when there is one; with several it is required.
     Raises SweepError (one line) for a missing ``out``, a directory given twice or one that holds no sweep.
     """
+    if isinstance(directories, (str, Path)):  # a str is a Sequence too: its characters would be read as directories
+        raise TypeError(f"directories: expected a sequence of paths, got the single path {directories!r}; pass [path]")
     if len(directories) > 1 and out is None:
         raise SweepError("--out: required with several sweep directories (where the combined report goes)")
     sweeps = read_sweeps(directories)
