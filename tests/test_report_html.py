@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from ncsm.cli import main
-from ncsm.experiments.html_report import MAP_CUSTOMDATA
+from ncsm.experiments.html_report import MAP_CUSTOMDATA, report_html
 from ncsm.experiments.report import write_report
 from ncsm.experiments.stats import ERROR_COLUMNS, PAPER_TOLERANCE_MM, wilson_interval
 from ncsm.experiments.store import read_sweep
-from ncsm.experiments.sweeps import rerun_command, sweep_labels
+from ncsm.experiments.sweeps import read_sweeps, rerun_command, sweep_labels
 from report_helpers import page_figures, plotly_array, synthetic_sweep
 
 N = 60
@@ -203,8 +203,7 @@ def test_html_of_an_unstarted_sweep_says_so(tmp_path):
 def test_a_sweep_from_an_absolute_start_pose_hovers_the_pose(tmp_path):
     toml = "[start]\npose = [3.0, 0.5, 170.0]\n[target]\nheight = [0.25, 0.60]\n"
     d = synthetic_sweep(tmp_path / "pose", 6, scenario_toml=toml, failure_rate=0.5)
-    assert main(["report", str(d), "--html"]) == 0
-    points = [t for t in page_figures((d / "report.html").read_text(encoding="utf-8"))["map"]["data"]
+    points = [t for t in page_figures(report_html(read_sweeps([d])))["map"]["data"]
               if t.get("legendgroup") == "pose" and t["mode"] == "markers"]
     assert points and all("start pose in W: x %{customdata[11]:.3f} m" in t["hovertemplate"] for t in points)
     column = MAP_CUSTOMDATA.index("start_distance_m")
