@@ -41,10 +41,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--html", action="store_true", help="also write report.html: interactive, self-contained (opens offline)")
     r.set_defaults(func=_cmd_report)
     rr = sub.add_parser("rerun", help="re-run one stored trial of a sweep alone and compare with its stored record")
-    rr.add_argument("directory", help="the sweep directory (ncsm sweep --out)")
-    rr.add_argument("--trial", type=int, required=True, help="the trial index k")
+    rr.add_argument("directory", metavar="DIR", help="the sweep directory (ncsm sweep --out)")
+    rr.add_argument("--trial", type=int, required=True, metavar="K", help="the trial index k")
     rr.add_argument("--json", action="store_true", help="print only the re-run's result record as JSON")
-    rr.add_argument("--out", default=None, help="directory for result.json and the run's figures")
+    rr.add_argument("--out", default=None, metavar="DIR", help="directory for result.json and the run's figures")
     rr.set_defaults(func=_cmd_rerun)
 
 
