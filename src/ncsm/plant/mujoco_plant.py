@@ -64,7 +64,14 @@ def _mujoco() -> ModuleType:
         import mujoco
     except ImportError as e:
         raise MujocoUnavailableError(f"plant.engine = 'mujoco' needs the mujoco package (pip install mujoco==4.0.1): {e}") from e
+    # MuJoCo's default handler prints its warnings and appends them to MUJOCO_LOG.TXT in the working directory;
+    # the plant reads the warning counters instead (``_blew_up``).
+    mujoco.set_mju_user_warning(_ignore_warning)
     return mujoco
+
+
+def _ignore_warning(message: str) -> None:
+    """A MuJoCo warning handler that does nothing (the counters in ``MjData.warning`` still count)."""
 
 
 class MujocoPlant:
@@ -165,7 +172,13 @@ class MujocoPlant:
                     row += 1
             self.step(wheel_rate_cmd, theta3_ref + theta3_rate_ref * (self.t - t_ref), theta3_rate_ref)
         x, y, phi = self.pose
-        return sane(float(x), float(y), float(phi), self.theta3)
+        return not self._blew_up() and sane(float(x), float(y), float(phi), self.theta3)
+
+    def _blew_up(self) -> bool:
+        """Whether MuJoCo met a non-finite or huge qpos, qvel or qacc (it then resets the state to the model's
+        initial one and goes on, so the pose alone would not tell)."""
+        w = _mujoco().mjtWarning
+        return any(self._data.warning[k].number > 0 for k in (w.mjWARN_BADQPOS, w.mjWARN_BADQVEL, w.mjWARN_BADQACC))
 
     def step(self, wheel_rate_cmd: ArrayLike, theta3_ref: float, theta3_rate_ref: float) -> None:
         """Advance one dt. Commands: wheel rates (2,) rad/s; arm θ3_r (rad) and θ̇3_r (rad/s).
