@@ -117,7 +117,7 @@ def test_model_trace_delta_zero_when_b_is_the_tip():
     cues_L = np.array(sc.arm.cues)
     for k, th in enumerate(np.linspace(*np.radians(sc.arm.limits_deg), 60)):
         uv = np.stack([project(c, arm_points(th, sc.arm.pivot, cues_L))[0] for c in CAMS])
-        est.add(VisualSample(k, k, uv, np.full((2, 2), np.nan), Encoders(k, np.zeros(2), float(th))))
+        est.add(VisualSample(k, k, uv, np.full((2, 2), np.nan), Encoders(k, np.zeros(2), float(th)), False))
     theta_t = math.radians(14.0)
     est.fit(theta_t)
     tip = tip_point(theta_t, sc.arm.pivot, sc.arm.length)

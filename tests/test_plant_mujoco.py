@@ -220,3 +220,16 @@ def test_bad_input_is_rejected_with_the_field_named():
         mass_layout(with_overrides(SC, platform={"outline": [-0.05, 0.15, 0.25]}))
     with pytest.raises(ValueError, match="timestep"):
         build_mjcf(SC, 1.5e-3)  # coarser than half the contact time constant
+
+
+def test_an_unstable_mujoco_run_ends_aborted_not_reset(tmp_path, monkeypatch):
+    """A motor constant this large makes the implicit step blow up within a few ms; MuJoCo then resets the
+    state to the model's initial one and goes on, which must end the run, not restart it silently."""
+    from ncsm.sim import simulate
+
+    monkeypatch.chdir(tmp_path)  # MuJoCo's default warning handler would write MUJOCO_LOG.TXT here
+    sc = replace(Scenario(), plant=replace(Scenario().plant, engine="mujoco"),
+                 motors=replace(Scenario().motors, torque_constant=1.0), run=replace(Scenario().run, duration_s=2.0))
+    result = simulate(sc)
+    assert result.status == "aborted" and result.message.startswith("plant diverged before t = ")
+    assert result.time_s < 0.5 and not (tmp_path / "MUJOCO_LOG.TXT").exists()

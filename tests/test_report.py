@@ -13,6 +13,7 @@ from ncsm.cli import main
 from ncsm.experiments.runner import run_trial
 from ncsm.experiments.spec import load_spec, trial_scenarios
 from ncsm.experiments.stats import (
+    agreement,
     sweep_summary,
     tolerance,
     tolerance_table,
@@ -20,6 +21,7 @@ from ncsm.experiments.stats import (
     within_paper_tolerance,
 )
 from ncsm.experiments.store import SweepStore, read_sweep
+from report_helpers import synthetic_sweep
 
 QUICK = """
 [start]
@@ -146,3 +148,27 @@ def test_report_of_an_unstarted_sweep_says_so(tmp_path):
     assert main(["report", str(tmp_path / "s")]) == 0
     text = (tmp_path / "s" / "report.md").read_text(encoding="utf-8")
     assert "**0 of 5 trials finished**" in text and "No trial has finished yet." in text
+
+
+def test_agreement_of_one_distribution_and_of_a_shifted_one(tmp_path):
+    a = read_sweep(synthetic_sweep(tmp_path / "a", 400, draw_seed=1)).table
+    same = read_sweep(synthetic_sweep(tmp_path / "b", 400, draw_seed=2)).table
+    worse = read_sweep(synthetic_sweep(tmp_path / "c", 400, draw_seed=3, failure_rate=0.4, error_scale_mm=0.4)).table
+    alike = agreement(a, same)
+    # Two draws of one distribution: the rates overlap and no KS test rejects at 1 % (the draw seeds are fixed;
+    # with 400 trials each, p < 0.01 would need a sizeable difference).
+    assert alike.rates_overlap and min(alike.ks_p.values()) > 0.01
+    apart = agreement(a, worse)
+    assert not apart.rates_overlap and max(apart.ks_p.values()) < 1e-3  # twice the spread: every KS test rejects (p ≈ 5e-5 here)
+    assert agreement(a, a).ks_p == dict.fromkeys(alike.ks_p, 1.0)  # identical samples: p = 1 exactly
+
+
+def test_a_comparison_report_states_the_agreement(tmp_path):
+    a, b = synthetic_sweep(tmp_path / "a", 30, draw_seed=1), synthetic_sweep(tmp_path / "b", 30, draw_seed=2)
+    assert main(["report", str(a), str(b), "--out", str(tmp_path / "o")]) == 0
+    text = (tmp_path / "o" / "report.md").read_text(encoding="utf-8")
+    section = text[text.index("## Agreement with a"):]
+    row = next(line for line in section.splitlines() if line.startswith("| b | "))
+    expected = agreement(read_sweep(a).table, read_sweep(b).table)
+    assert row == "| b | " + ("yes" if expected.rates_overlap else "no") + " | " + " | ".join(
+        f"{p:.3f}" for p in expected.ks_p.values()) + " |"

@@ -201,7 +201,7 @@ def test_html_of_an_unstarted_sweep_says_so(tmp_path):
 
 
 def test_a_sweep_from_an_absolute_start_pose_hovers_the_pose(tmp_path):
-    toml = "[start]\npose = [3.0, 0.5, 170.0]\n[target]\nheight = [0.25, 0.60]\n"
+    toml = "[start]\npose = [-3.0, 0.5, 10.0]\n[target]\nheight = [0.25, 0.60]\n"
     d = synthetic_sweep(tmp_path / "pose", 6, scenario_toml=toml, failure_rate=0.5)
     points = [t for t in page_figures(report_html(read_sweeps([d])))["map"]["data"]
               if t.get("legendgroup") == "pose" and t["mode"] == "markers"]

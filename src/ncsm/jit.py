@@ -4,9 +4,11 @@ Every kernel is compiled once per machine and source version and cached on disk;
 sweep workers included, load it from there. The options are fixed here so that every kernel compiles
 the same way:
 
-- ``cache=True``, in a directory of its own for each version of ncsm's source (a digest of the
-  package's files, Numba's and Python's versions): an edited or upgraded ncsm never meets kernels
-  compiled from other code. The directory is ``$NCSM_CACHE_DIR``, else
+- ``cache=True``, in a directory of its own for each version of the kernels' source (a digest of
+  the modules that define kernels, Numba's and Python's versions): an edited or upgraded ncsm never
+  meets kernels compiled from other code. Numba's own cache checks only the file a kernel is defined
+  in, not the kernels and constants it uses from other modules; the digest covers those as long as a
+  kernel uses globals of kernel modules only (the rule for every kernel here). The directory is ``$NCSM_CACHE_DIR``, else
   ``$XDG_CACHE_HOME/ncsm`` (``~/.cache/ncsm``), then ``numba-<digest>``; it may be deleted at any time
   (the next run compiles again, ≈ 1–2 min);
 - ``error_model="numpy"``: a division by zero gives inf/NaN as in NumPy instead of raising, and
@@ -32,12 +34,14 @@ F = TypeVar("F", bound=Callable)
 
 
 def _source_digest() -> str:
-    """A digest of ncsm's source files and the compiler's versions."""
+    """A digest of the kernel modules' source (this one and those importing it) and the compiler's versions."""
     h = hashlib.sha256(f"{numba.__version__} {sys.version}".encode())
     root = Path(__file__).parent
     for path in sorted(root.rglob("*.py")):
-        h.update(str(path.relative_to(root)).encode())
-        h.update(path.read_bytes())
+        source = path.read_bytes()
+        if path.name == "jit.py" or b"from ncsm.jit import" in source:
+            h.update(str(path.relative_to(root)).encode())
+            h.update(source)
     return h.hexdigest()[:16]
 
 

@@ -27,6 +27,8 @@ def body_rates(theta_dot: ArrayLike, r: float, b: float) -> tuple[Array, Array]:
 
 def wheel_rates(v: ArrayLike, omega: ArrayLike, r: float, b: float) -> Array:
     """Wheel rates (..., 2) in rad/s for forward speed v and yaw rate ω; inverse of body_rates."""
+    if isinstance(v, float) and isinstance(omega, float):  # one pair (a controller's command): no stacking
+        return np.array(((v - 0.5 * b * omega) / r, (v + 0.5 * b * omega) / r))
     v, omega = np.asarray(v, dtype=float), np.asarray(omega, dtype=float)
     return np.stack([(v - 0.5 * b * omega) / r, (v + 0.5 * b * omega) / r], axis=-1)
 
@@ -123,4 +125,7 @@ def tip_point(theta3: ArrayLike, pivot: ArrayLike, length: float) -> Array:
 
     ``arm_points`` of the link point (length, 0, 0).
     """
-    return arm_points(theta3, pivot, np.array([[float(length), 0.0, 0.0]]))[..., 0, :]
+    tip_L = np.array([[float(length), 0.0, 0.0]])
+    if np.ndim(theta3) == 0:  # one angle (the controllers' case, every frame): no batch reshapes
+        return link_points(float(theta3), np.asarray(pivot, dtype=float), tip_L)[0]
+    return arm_points(theta3, pivot, tip_L)[..., 0, :]

@@ -240,8 +240,8 @@ class Simulation:
         self.step = target
         if not self.plant.advance(target - step, cmd.wheel_rates, *self._ref, plan=cmd.plan if holding else None,
                                   every=ce if holding else 0, ticks=rows):
-            raise PlantDivergedError(f"plant diverged before t = {self.t:.3f} s: its state is non-finite or beyond "
-                                     f"{DIVERGED_M:g} m")
+            raise PlantDivergedError(f"plant diverged before t = {self.t:.3f} s: its state is non-finite, beyond "
+                                     f"{DIVERGED_M:g} m, or the physics engine found it unstable")
         if n_ticks:
             self._recorder.commit(n_ticks, cmd.wheel_rates)
             if cmd.plan is not None:

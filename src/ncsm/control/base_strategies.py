@@ -13,8 +13,7 @@ and the 4×2 image Jacobian) and returns
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -24,8 +23,7 @@ from ncsm.kinematics import wheel_rates
 from ncsm.smallmat import lstsq
 
 
-@dataclass(frozen=True)
-class BaseView:
+class BaseView(NamedTuple):
     """What a base strategy may use at one instant (all belief, no truth), per camera c along the first axis.
 
     closest[c]: the tip's trace point nearest to B's image (px); delta[c]: the signed shortest distance
@@ -91,7 +89,7 @@ class ServoTrace:
         self.reduction = reduction
 
     def error_px(self, view: BaseView) -> float:
-        return float(np.max(np.abs(view.delta)))
+        return max(abs(d) for d in view.delta.tolist())
 
     def direction(self, view: BaseView) -> np.ndarray:
         if self.reduction == "normal":
@@ -143,7 +141,7 @@ class CircularArc:
     uses_rows = False
 
     def error_px(self, view: BaseView) -> float:
-        return float(np.max(np.abs(view.delta)))
+        return max(abs(d) for d in view.delta.tolist())
 
     def direction(self, view: BaseView) -> np.ndarray:
         arc = arc_to_target(view.p_KB, view.reach)

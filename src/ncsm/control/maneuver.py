@@ -145,9 +145,9 @@ class CSMManeuver:
             return sample.target_uv
         return moved_image(self.cams, sample.target_uv, self.p_KB, d1, d2, self.b.wheel_radius, self.b.track)
 
-    def _record(self, t: float, view: BaseView) -> None:
+    def _record(self, t: float, view: BaseView, error_px: float) -> None:
         self.log["t"].append(t)
-        self.log["error_px"].append(self.strategy.error_px(view))
+        self.log["error_px"].append(error_px)
         self.log["delta"].append(view.delta)
         self.log["phase"].append(self.phase)
 
@@ -210,8 +210,9 @@ class CSMManeuver:
         b = self._compensated_target(self.latest, enc)
         view = self._view(b)
         self.p_KB = view.p_KB
-        self._record(t, view)
-        if self.strategy.error_px(view) < self.cfg.fine_px:
+        error = self.strategy.error_px(view)
+        self._record(t, view, error)
+        if error < self.cfg.fine_px:
             self.rates = np.zeros(2)
             self._enter("settle", t)
             return self._command(t, self.rates)
@@ -240,8 +241,8 @@ class CSMManeuver:
         self._refit()
         view = self._view(b)
         self.p_KB = view.p_KB
-        self._record(t, view)
         error = self.strategy.error_px(view)
+        self._record(t, view, error)
         self.last_error = error
         if not self.probed and error < self.cfg.probe_px:
             self._start_probe(t, b)

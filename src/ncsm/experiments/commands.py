@@ -76,11 +76,13 @@ def _cmd_rerun(args: argparse.Namespace) -> int:
         which = f"{len(records)} stored, {min(records)} … {max(records)}" if records else "none stored yet"
         raise SweepError(f"--trial: trial {args.trial} is not stored in {args.directory} ({which})")
     stored = records[args.trial]
+    from ncsm.cli import _write_outputs, check_writable_directory  # as `ncsm run --out` (cli imports this module first)
+
+    if args.out:
+        check_writable_directory(Path(args.out))
     result = simulate(scenario_from_dict(stored["scenario"]))
     rec = result_record(result)
     if args.out:
-        from ncsm.cli import _write_outputs  # the files of `ncsm run --out` (cli imports this module first)
-
         _write_outputs(result, rec, Path(args.out), figures=True)
     differ = [key for key in stored.keys() | rec.keys() if stored.get(key) != rec.get(key)]
     verdict = "identical to the stored record" if not differ else (
@@ -91,8 +93,7 @@ def _cmd_rerun(args: argparse.Namespace) -> int:
             f"tip − target (mm): normal {e['normal']:+.3f}, tangent_h {e['tangent_h']:+.3f}, "
             f"tangent_v {e['tangent_v']:+.3f}, |e| {e['norm']:.3f}; {verdict}")
     if args.json:
-        json.dump(rec, sys.stdout, indent=2)
-        sys.stdout.write("\n")
+        sys.stdout.write(json.dumps(rec, indent=2, allow_nan=False) + "\n")
         print(line, file=sys.stderr)
     else:
         print(line + (f"\nwrote {args.out}/result.json and figures" if args.out else ""))

@@ -16,11 +16,7 @@ from ncsm.errors import echo_name
 from ncsm.experiments import figures
 from ncsm.experiments.errors import SweepError
 from ncsm.experiments.progress import format_duration
-from ncsm.experiments.stats import (
-    PAPER_TOLERANCE_MM,
-    Tolerance,
-    tolerance_table,
-)
+from ncsm.experiments.stats import ERROR_COLUMNS, PAPER_TOLERANCE_MM, Tolerance, agreement, tolerance_table
 from ncsm.experiments.store import SweepData
 from ncsm.experiments.sweeps import Sweep, outcome, read_sweeps
 
@@ -178,11 +174,37 @@ def comparison_markdown(sweeps: Sequence[Sweep]) -> str:
             t = tables[s.label][label]
             lines.append(f"| {ROW_LABELS[label]} | {paper} | {s.label} | {mm(t.mean)} | {mm(t.std)} | {mm(t.p95)} | "
                          f"{mm(t.max)} |")
+    lines += _agreement(sweeps)
     lines.append("")
     for s in sweeps:
         lines.append(report_markdown(s.data, str(s.directory), s.runs, title=f"Sweep {s.label}", level=2,
                                      figure_prefix=f"{s.slug}-"))
     return "\n".join(lines)
+
+
+def _agreement(sweeps: Sequence[Sweep]) -> list[str]:
+    """Each sweep against the first: could their outcomes come from one distribution (``stats.agreement``)?"""
+    first = sweeps[0]
+    if not first.data.table["trial"].size:
+        return []
+    labels = [label for label, _ in ERROR_COLUMNS]
+    lines = [
+        "",
+        f"## Agreement with {first.label}",
+        "",
+        "Rates: each success rate inside the other's 95 % Wilson interval. KS: two-sample Kolmogorov–Smirnov "
+        "p-value of the signed errors of the engaged trials (a small p says the distributions differ).",
+        "",
+        "| sweep | rates overlap | " + " | ".join(f"KS p {ROW_LABELS[label]}" for label in labels) + " |",
+        "|---|---|" + "---|" * len(labels),
+    ]
+    for s in sweeps[1:]:
+        if not s.data.table["trial"].size:
+            continue
+        a = agreement(first.data.table, s.data.table)
+        p = " | ".join("–" if math.isnan(a.ks_p[label]) else f"{a.ks_p[label]:.3f}" for label in labels)
+        lines.append(f"| {s.label} | {'yes' if a.rates_overlap else 'no'} | {p} |")
+    return lines
 
 
 def _outcome(table: dict[str, np.ndarray], h: str) -> list[str]:

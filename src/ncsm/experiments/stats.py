@@ -66,6 +66,35 @@ def within_paper_tolerance(table: dict[str, np.ndarray]) -> int:
     return int(inside.sum())
 
 
+@dataclass(frozen=True)
+class Agreement:
+    """Whether two sweeps' outcomes could come from one distribution.
+
+    rates_overlap: each success rate lies inside the other's 95 % Wilson interval.
+    ks_p: per error direction (``ERROR_COLUMNS`` label), the two-sample Kolmogorov–Smirnov p-value of the
+    signed errors of the engaged trials (NaN when either sweep has none).
+    """
+
+    rates_overlap: bool
+    ks_p: dict[str, float]
+
+
+def agreement(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> Agreement:
+    """``Agreement`` of two sweep tables (each with at least one finished trial)."""
+    from scipy.stats import ks_2samp  # only the comparison needs scipy.stats (slow to import)
+
+    def rate(t: dict[str, np.ndarray]) -> tuple[float, tuple[float, float]]:
+        k, n = int(t["engaged"].astype(bool).sum()), int(t["engaged"].size)
+        return k / n, wilson_interval(k, n)
+
+    (ra, (la, ha)), (rb, (lb, hb)) = rate(a), rate(b)
+    ks = {}
+    for label, column in ERROR_COLUMNS:
+        xa, xb = (t[column][t["engaged"].astype(bool)] for t in (a, b))
+        ks[label] = float(ks_2samp(xa, xb).pvalue) if xa.size and xb.size else math.nan
+    return Agreement(rates_overlap=bool(lb <= ra <= hb and la <= rb <= ha), ks_p=ks)
+
+
 def status_counts(table: dict[str, np.ndarray]) -> dict[str, int]:
     """Trials per status, most frequent first (ties by name)."""
     counts = Counter(table["status"].tolist())

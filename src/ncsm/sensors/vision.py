@@ -39,6 +39,7 @@ class VisualSample(NamedTuple):
 
     cues_uv: (n_cameras, n_cues, 2) px, NaN where a cue was not detected.
     target_uv: (n_cameras, 2) px, NaN where B was not detected.
+    sees_target: whether B was detected in every camera (``sees``).
     """
 
     t_taken: float
@@ -46,11 +47,12 @@ class VisualSample(NamedTuple):
     cues_uv: np.ndarray
     target_uv: np.ndarray
     encoders: Encoders
+    sees_target: bool
 
-    @property
-    def sees_target(self) -> bool:
-        """Whether B was detected in every camera (a sum is NaN as soon as one coordinate is)."""
-        return math.isfinite(float(self.target_uv.sum()))
+
+def sees(target_uv: np.ndarray) -> bool:
+    """Whether every coordinate of B's images is finite (a sum is NaN as soon as one coordinate is)."""
+    return math.isfinite(float(target_uv.sum()))
 
 
 class Imager(Protocol):
@@ -197,7 +199,8 @@ class VisionSensor:
         cues_uv, target_uv = self._imager.measure(scene[:-2], scene[-2], scene[-1])
         enc = Encoders(t=t, wheel_angles=np.array(wheel_angles, dtype=float), theta3=float(theta3))  # a copy
         sample = VisualSample(
-            t_taken=t, t_delivered=t + self._latency_steps * self._dt, cues_uv=cues_uv, target_uv=target_uv, encoders=enc
+            t_taken=t, t_delivered=t + self._latency_steps * self._dt, cues_uv=cues_uv, target_uv=target_uv, encoders=enc,
+            sees_target=sees(target_uv),
         )
         self._queue.append((step + self._latency_steps, sample))
         self._frame += 1
