@@ -522,3 +522,20 @@ def test_runs_log_times_each_invocation_and_the_report_shows_it(quick, tmp_path)
 def test_docs_describe_every_column():
     docs = (Path(__file__).resolve().parents[1] / "docs" / "sweep.md").read_text(encoding="utf-8")
     assert [name for name in COLUMN_NAMES if f"`{name}`" not in docs] == []
+
+
+def test_kernels_compile_in_the_parent_once_per_version(tmp_path, monkeypatch):
+    """``compile_kernels`` runs a maneuver of every base strategy and marks the cache warm; a warm cache
+    makes it return without running anything (so sweep workers never each compile)."""
+    from ncsm import jit
+    from ncsm.experiments import runner
+
+    monkeypatch.setattr(jit, "cache_dir", lambda: tmp_path / "numba-test")
+    ran: list[str] = []
+    monkeypatch.setattr(runner, "simulate", lambda sc: ran.append(sc.control.base))
+    lines: list[str] = []
+    runner.compile_kernels(lines.append)
+    assert sorted(ran) == ["arc", "open-loop", "servo-horizontal", "servo-trace"] and len(lines) == 1
+    assert jit.compiled() and (tmp_path / "numba-test" / jit.WARM_MARKER).exists()
+    runner.compile_kernels(lines.append)
+    assert len(ran) == 4 and len(lines) == 1  # warm: nothing run, nothing said

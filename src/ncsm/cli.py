@@ -20,7 +20,7 @@ from dataclasses import replace
 from pathlib import Path
 from types import FrameType
 
-from ncsm import __version__
+from ncsm import __version__, jit
 from ncsm.errors import NcsmError, OutputError, ScenarioError, echo, echo_name, one_line
 from ncsm.experiments.commands import register as register_experiments
 from ncsm.record import result_record, write_record
@@ -76,6 +76,13 @@ def check_writable_directory(path: Path) -> None:
         raise OutputError(f"--out {shown}: cannot write there ({e.strerror})") from None
 
 
+def _note_compile() -> None:
+    """Say why the first run of a version of ncsm is slow (its kernels compile; ``ncsm.jit``)."""
+    if not jit.compiled():
+        print("ncsm: the first run of this version compiles its kernels (cached on disk; a few minutes once)",
+              file=sys.stderr, flush=True)
+
+
 def _write_outputs(result: SimResult, rec: dict, out: Path, figures: bool) -> None:
     try:
         write_record(rec, out / "result.json")
@@ -125,6 +132,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
               "(about 2-3 minutes on 2 CPU cores)", flush=True)
     else:
         print("ncsm demo: default scenario", flush=True)
+    _note_compile()
     saved: dict[str, tuple] = {}
 
     def keep_frames(t: float, imager) -> None:
@@ -154,6 +162,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         sc = replace(sc, run=replace(sc.run, seed=args.seed))
     if args.out:
         check_writable_directory(Path(args.out))
+    _note_compile()
     result = simulate(sc)
     rec = result_record(result)
     if args.out:

@@ -54,6 +54,21 @@ def cache_dir() -> Path:
 numba.config.CACHE_DIR = str(cache_dir())  # read when each kernel below is decorated
 
 
+WARM_MARKER = "warm"  # written into cache_dir() once a process has compiled every kernel (``compiled``)
+
+
+def compiled() -> bool:
+    """Whether this version's kernels are all in the disk cache (a process has marked it so)."""
+    return (cache_dir() / WARM_MARKER).exists()
+
+
+def mark_compiled() -> None:
+    """Record that every kernel of this version is in the disk cache (after a run that used them all)."""
+    directory = cache_dir()
+    directory.mkdir(parents=True, exist_ok=True)
+    (directory / WARM_MARKER).touch()
+
+
 def kernel(fn: F) -> F:
     """Compile ``fn`` as an ncsm kernel (nopython, cached, NumPy error model)."""
     return numba.njit(cache=True, error_model="numpy")(fn)

@@ -11,7 +11,7 @@ from ncsm.experiments.backends import open_backend
 from ncsm.experiments.errors import SweepError
 from ncsm.experiments.progress import ProgressBar, render_summary
 from ncsm.experiments.report import write_report
-from ncsm.experiments.runner import run_sweep
+from ncsm.experiments.runner import compile_kernels, run_sweep
 from ncsm.experiments.spec import load_spec
 from ncsm.experiments.store import SweepStore, read_records
 from ncsm.record import result_record
@@ -55,6 +55,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         with SweepStore(out, spec.manifest()) as store:
             print(f"ncsm sweep: {spec.trials} trials of {spec.source} into {out} on {backend.description}",
                   file=sys.stderr, flush=True)
+            if args.scheduler is None and args.workers > 1:  # local workers start at the first trial, after this
+                compile_kernels(lambda line: print(line, file=sys.stderr, flush=True))
             bar = ProgressBar(sys.stderr)
             try:
                 final = run_sweep(spec, store, backend, bar.update)

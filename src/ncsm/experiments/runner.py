@@ -4,16 +4,34 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import Any
+from dataclasses import replace
+from typing import Any, get_args, get_type_hints
 
+from ncsm import jit
 from ncsm.experiments.backends import Backend
 from ncsm.experiments.progress import Progress
 from ncsm.experiments.spec import SweepSpec, trial_scenarios
 from ncsm.experiments.stats import sweep_summary
 from ncsm.experiments.store import SweepStore, read_sweep
 from ncsm.record import result_record
-from ncsm.scenario import Scenario
+from ncsm.scenario import Control, Scenario
 from ncsm.sim import simulate
+
+
+def compile_kernels(log: Callable[[str], None]) -> None:
+    """Compile every kernel in this process, once per version of ncsm, so that the sweep's worker processes
+    load them from the disk cache (``ncsm.jit``) instead of each compiling them at once.
+
+    A short maneuver of each base strategy runs every kernel of the built-in simulation; on a warm cache
+    this returns at once.
+    """
+    if jit.compiled():
+        return
+    log("ncsm: compiling the simulation kernels (once per version of ncsm on this machine; a few minutes)")
+    for base in get_args(get_type_hints(Control)["base"]):
+        sc = Scenario()
+        simulate(replace(sc, control=replace(sc.control, base=base)))
+    jit.mark_compiled()
 
 
 def run_trial(scenario: Scenario) -> dict[str, Any]:
