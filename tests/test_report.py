@@ -45,6 +45,12 @@ def test_wilson_interval_matches_published_values(k, n, lo, hi):
     assert wilson_interval(k, n) == pytest.approx((lo, hi), abs=5e-5)
 
 
+@pytest.mark.parametrize("n", [1, 7, 205, 1000, 123457])
+def test_wilson_interval_of_all_or_none_ends_exactly_at_the_bound(n):
+    assert wilson_interval(n, n)[1] == 1.0 and wilson_interval(0, n)[0] == 0.0  # a clamp: exact by construction
+    assert 0.0 < wilson_interval(n, n)[0] < 1.0 and 0.0 < wilson_interval(0, n)[1] < 1.0
+
+
 def test_wilson_interval_rejects_impossible_counts():
     for k, n in [(3, 2), (-1, 5), (0, 0)]:
         with pytest.raises(ValueError):

@@ -193,9 +193,10 @@ def _agreement(sweeps: Sequence[Sweep]) -> list[str]:
         f"## Agreement with {first.label}",
         "",
         "Rates: each success rate inside the other's 95 % Wilson interval. KS: two-sample Kolmogorov–Smirnov "
-        "p-value of the signed errors of the engaged trials (a small p says the distributions differ).",
+        "p-value of the engaged trials' signed errors along n, t1, t2 and of |A − B| (a small p says the "
+        "distributions differ).",
         "",
-        "| sweep | rates overlap | " + " | ".join(f"KS p {ROW_LABELS[label]}" for label in labels) + " |",
+        "| sweep | rates overlap | " + " | ".join(f"KS p, {label}" for label in labels) + " |",
         "|---|---|" + "---|" * len(labels),
     ]
     for s in sweeps[1:]:
