@@ -1,24 +1,124 @@
-"""Sweep throughput: the same trials with 1 and with K local worker processes; trials per minute and scaling.
+"""Sweep throughput: maneuvers per second per core for each strategy, HEAD against a baseline commit; 1 → K workers.
 
-Run: ``.venv/bin/python benchmarks/bench_sweep.py [--trials 20] [--workers 1 2] [--set control.base=arc]``
-(prints the figures quoted in docs/sweep.md). Each run is a fresh sweep into a temporary directory,
-timed end to end (worker start-up included); the runs must store identical records.
+Run: ``.venv/bin/python benchmarks/bench_sweep.py [--baseline 87b16e9] [--cpu-trials 3] [--trials 100]
+[--workers 1 2] [--set control.base=arc]`` (prints the figures quoted in docs/sweep.md and the README).
+
+Per core: trials 0 … n−1 of the sweep (``--cpu-trials``, base seed 0) of each strategy, run one after
+another in one fresh process, each timed by the process's CPU time (``time.process_time``), so other
+load on the machine does not count. The process first runs trial 0 of each strategy untimed: for HEAD
+that loads every compiled kernel from the on-disk cache (or compiles them, the first time), which a
+sweep pays once per worker; for the baseline it is the same warm-up. The rate is n / Σ CPU time.
+``--baseline COMMIT`` runs the same trials with that commit's code: a detached ``git worktree`` of it in
+a temporary directory (removed at the end), in a process of the same Python with ``PYTHONPATH`` on its
+``src``. HEAD is the working tree of this checkout, run the same way.
+
+Scaling: the sweep (``--trials``, the template with ``--set``) with 1 and with K local worker processes,
+each a fresh sweep into a temporary directory timed end to end (wall time, worker start-up and kernel
+loading included); the runs must store identical records. The goal is ≥ 90 % efficiency at 1000 trials.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from ncsm.experiments.backends import open_backend
-from ncsm.experiments.runner import run_sweep
-from ncsm.experiments.spec import SweepSpec, load_spec
+from ncsm.experiments.runner import run_sweep, run_trial
+from ncsm.experiments.spec import SweepSpec, load_spec, trial_scenarios
 from ncsm.experiments.stats import wilson_interval
 from ncsm.experiments.store import SweepStore, read_records
 
 ROOT = Path(__file__).resolve().parents[1]
+STRATEGIES = ("arc", "servo-trace", "servo-horizontal")
+BASE_SEED = 0
+
+
+# ---------------------------------------------------------------- per core: CPU time of trials in one process
+
+
+def trial_cpu_times(scenario: str, trials: int) -> dict[str, Any]:
+    """CPU time (s) of trials 0 … trials−1 of each strategy in this process, after an untimed trial 0 of each,
+    and whether each engaged; with the warm-up's wall time (s) and the file the ncsm measured came from."""
+    import ncsm
+
+    specs = {base: load_spec(scenario, trials, BASE_SEED, [f"control.base={base}"]) for base in STRATEGIES}
+    start = time.perf_counter()
+    for spec in specs.values():
+        run_trial(next(trial_scenarios(spec, [0]))[1])
+    warm_s = time.perf_counter() - start
+    cpu: dict[str, list[float]] = {}
+    engaged: dict[str, list[bool]] = {}
+    for base, spec in specs.items():
+        cpu[base], engaged[base] = [], []
+        for _, sc in trial_scenarios(spec, range(trials)):
+            t0 = time.process_time()
+            record = run_trial(sc)
+            cpu[base].append(time.process_time() - t0)
+            engaged[base].append(bool(record["engaged"]))
+    return {"ncsm": ncsm.__file__, "warm_s": warm_s, "cpu_s": cpu, "engaged": engaged}
+
+
+def measure_checkout(src: Path, scenario: str, trials: int) -> dict[str, Any]:
+    """``trial_cpu_times`` in a fresh process of this Python importing ncsm from ``src``."""
+    env = {**os.environ, "PYTHONPATH": str(src)}
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--cpu-only", "--scenario", scenario,
+           "--cpu-trials", str(trials)]
+    out = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True)
+    if out.returncode != 0:
+        sys.exit(f"bench_sweep: the measurement with {src} failed:\n{out.stderr.strip()}")
+    result = json.loads(out.stdout.splitlines()[-1])
+    if Path(result["ncsm"]).resolve().parents[1] != src.resolve():  # PYTHONPATH must win over the venv's install
+        sys.exit(f"bench_sweep: the process meant to run {src} imported {result['ncsm']}")
+    return result
+
+
+def git(*args: str) -> str:
+    """Output of a git command in this checkout (exits with git's message on failure)."""
+    out = subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True)
+    if out.returncode != 0:
+        sys.exit(f"bench_sweep: git {' '.join(args)}: {out.stderr.strip()}")
+    return out.stdout.strip()
+
+
+def measure_commit(commit: str, scenario: str, trials: int) -> tuple[str, dict[str, Any]]:
+    """(short hash, ``trial_cpu_times``) of ``commit``'s code, from a temporary detached worktree of it."""
+    full = git("rev-parse", "--verify", f"{commit}^{{commit}}")
+    short = git("rev-parse", "--short", full)
+    with tempfile.TemporaryDirectory(prefix="bench-sweep-") as tmp:
+        tree = Path(tmp) / short
+        git("worktree", "add", "--detach", "--quiet", str(tree), full)
+        try:
+            return short, measure_checkout(tree / "src", scenario, trials)
+        finally:
+            git("worktree", "remove", "--force", str(tree))
+
+
+def print_rates(results: dict[str, dict[str, Any]], scenario: str, trials: int) -> None:
+    """Maneuvers per CPU second of each strategy for each checkout, and the first's over each other's."""
+    names = list(results)
+    print(f"maneuvers/s per core: trials 0–{trials - 1} of {Path(scenario).name} (base seed {BASE_SEED}) for each "
+          "strategy, CPU time of one process (ms per maneuver in brackets)")
+    print(f"  {'strategy':17}" + "".join(f"{n:>20}" for n in names) + "".join(f"{names[0] + '/' + n:>16}"
+                                                                               for n in names[1:]))
+    for base in STRATEGIES:
+        rates = {n: trials / sum(r["cpu_s"][base]) for n, r in results.items()}
+        cells = "".join(f"{rates[n]:8.2f} ({1e3 / rates[n]:6.0f} ms)" for n in names)
+        ratios = "".join(f"{rates[names[0]] / rates[n]:15.1f}×" for n in names[1:])
+        print(f"  {base:17}{cells}{ratios}")
+    for n, r in results.items():
+        engaged = ", ".join(f"{base} {sum(e)}/{trials}" for base, e in r["engaged"].items())
+        print(f"  {n}: warm-up (trial 0 of each strategy, untimed) {r['warm_s']:.1f} s wall; engaged: {engaged}")
+    print("  (HEAD's warm-up loads its compiled kernels from the on-disk cache, or compiles them when it is cold)")
+
+
+# ---------------------------------------------------------------- scaling: wall time of whole sweeps
 
 
 def timed_sweep(spec: SweepSpec, workers: int, out: Path) -> float:
@@ -29,31 +129,50 @@ def timed_sweep(spec: SweepSpec, workers: int, out: Path) -> float:
     return time.perf_counter() - start
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenario", default=str(ROOT / "scenarios" / "sweep_default.toml"))
-    parser.add_argument("--trials", type=int, default=20)
-    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--set", dest="overrides", action="append", default=[])
-    args = parser.parse_args()
-    spec = load_spec(args.scenario, args.trials, None, args.overrides)
-    print(f"{args.trials} trials of {args.scenario} {' '.join(args.overrides)} (base {spec.template.control.base})")
+def scaling(spec: SweepSpec, workers: list[int]) -> None:
+    """Trials per minute of the sweep on each worker count, the speed-ups over the first, the engagement."""
+    print(f"scaling: {spec.trials} trials of {spec.source} {' '.join(spec.overrides)} (base {spec.template.control.base})")
     with tempfile.TemporaryDirectory() as tmp:
         rates: dict[int, float] = {}
         records = []
-        for k in args.workers:
+        for k in workers:
             wall = timed_sweep(spec, k, Path(tmp) / f"w{k}")
-            rates[k] = 60.0 * args.trials / wall
+            rates[k] = 60.0 * spec.trials / wall
             records.append(read_records(Path(tmp) / f"w{k}"))
-            print(f"--workers {k}: {wall:7.1f} s wall, {rates[k]:6.2f} trials/min", flush=True)
+            print(f"  --workers {k}: {wall:7.1f} s wall, {rates[k]:7.1f} trials/min", flush=True)
         assert all(r == records[0] for r in records), "runs with different worker counts stored different records"
         engaged = sum(r["engaged"] for r in records[0].values())
-    base = args.workers[0]
-    for k in args.workers[1:]:
+    base = workers[0]
+    for k in workers[1:]:
         speedup = rates[k] / rates[base]
-        print(f"speed-up {base} → {k} workers: {speedup:.2f}×, scaling efficiency {100 * speedup * base / k:.0f} %")
-    lo, hi = wilson_interval(engaged, args.trials)
-    print(f"engaged {engaged}/{args.trials} (95 % CI {100 * lo:.1f}–{100 * hi:.1f} %); records identical across runs")
+        print(f"  speed-up {base} → {k} workers: {speedup:.2f}×, scaling efficiency {100 * speedup * base / k:.0f} %")
+    lo, hi = wilson_interval(engaged, spec.trials)
+    print(f"  engaged {engaged}/{spec.trials} (95 % CI {100 * lo:.1f}–{100 * hi:.1f} %); records identical across runs")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default=str(ROOT / "scenarios" / "sweep_default.toml"))
+    parser.add_argument("--cpu-trials", type=int, default=3,
+                        help="trials per strategy for the per-core rates (default 3; 0 skips them)")
+    parser.add_argument("--baseline", metavar="COMMIT", help="also measure the per-core rates of this commit")
+    parser.add_argument("--trials", type=int, default=100, help="trials of the scaling sweeps (default 100; 0 skips)")
+    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--set", dest="overrides", action="append", default=[], help="TABLE.KEY=VALUE for scaling")
+    parser.add_argument("--cpu-only", action="store_true",
+                        help="only time the per-core trials with the ncsm this process imports; print JSON "
+                             "(what this benchmark runs for each checkout)")
+    args = parser.parse_args()
+    if args.cpu_only:
+        print(json.dumps(trial_cpu_times(args.scenario, args.cpu_trials)))
+        return
+    if args.cpu_trials > 0:
+        results = {"HEAD": measure_checkout(ROOT / "src", args.scenario, args.cpu_trials)}
+        if args.baseline:
+            short, results[short] = measure_commit(args.baseline, args.scenario, args.cpu_trials)
+        print_rates(results, args.scenario, args.cpu_trials)
+    if args.trials > 0:
+        scaling(load_spec(args.scenario, args.trials, None, args.overrides), args.workers)
 
 
 if __name__ == "__main__":
