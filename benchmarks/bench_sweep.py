@@ -121,12 +121,19 @@ def print_rates(results: dict[str, dict[str, Any]], scenario: str, trials: int) 
 # ---------------------------------------------------------------- scaling: wall time of whole sweeps
 
 
-def timed_sweep(spec: SweepSpec, workers: int, out: Path) -> float:
-    """Wall time (s) of a fresh sweep of ``spec`` on ``workers`` local processes into ``out``."""
-    start = time.perf_counter()
+def cpu_s() -> float:
+    """CPU time (s) of this process and of its finished, waited-for children (the sweep's worker processes)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def timed_sweep(spec: SweepSpec, workers: int, out: Path) -> tuple[float, float]:
+    """Wall and CPU time (s) of a fresh sweep of ``spec`` on ``workers`` local processes into ``out`` (the CPU time
+    of this process and the workers, which have ended when the backend closes)."""
+    start, cpu = time.perf_counter(), cpu_s()
     with open_backend(workers, None, 10.0) as backend, SweepStore(out, spec.manifest()) as store:
         run_sweep(spec, store, backend, lambda p: None)
-    return time.perf_counter() - start
+    return time.perf_counter() - start, cpu_s() - cpu
 
 
 def scaling(spec: SweepSpec, workers: list[int]) -> None:
@@ -136,10 +143,11 @@ def scaling(spec: SweepSpec, workers: list[int]) -> None:
         rates: dict[int, float] = {}
         records = []
         for k in workers:
-            wall = timed_sweep(spec, k, Path(tmp) / f"w{k}")
+            wall, cpu = timed_sweep(spec, k, Path(tmp) / f"w{k}")
             rates[k] = 60.0 * spec.trials / wall
             records.append(read_records(Path(tmp) / f"w{k}"))
-            print(f"  --workers {k}: {wall:7.1f} s wall, {rates[k]:7.1f} trials/min", flush=True)
+            print(f"  --workers {k}: {wall:7.1f} s wall, {rates[k]:7.1f} trials/min; {cpu:7.1f} s CPU, "
+                  f"{cpu / wall:4.2f} cores busy on average", flush=True)
         assert all(r == records[0] for r in records), "runs with different worker counts stored different records"
         engaged = sum(r["engaged"] for r in records[0].values())
     base = workers[0]
@@ -148,6 +156,8 @@ def scaling(spec: SweepSpec, workers: list[int]) -> None:
         print(f"  speed-up {base} → {k} workers: {speedup:.2f}×, scaling efficiency {100 * speedup * base / k:.0f} %")
     lo, hi = wilson_interval(engaged, spec.trials)
     print(f"  engaged {engaged}/{spec.trials} (95 % CI {100 * lo:.1f}–{100 * hi:.1f} %); records identical across runs")
+    print("  (fewer cores busy than workers: other work had the machine, so the speed-up says little; with the kernel's"
+          " autogroup scheduling, another session's nice does not give way)")
 
 
 def main() -> None:
