@@ -1,7 +1,7 @@
 """Sweep throughput: maneuvers per second per core for each strategy, HEAD against a baseline commit; 1 → K workers.
 
 Run: ``.venv/bin/python benchmarks/bench_sweep.py [--baseline 87b16e9] [--cpu-trials 3] [--trials 100]
-[--workers 1 2] [--set control.base=arc]`` (prints the figures quoted in docs/sweep.md and the README).
+[--workers 1 2] [--set control.base=arc]`` (prints the figures quoted in docs/sweep.md).
 
 Per core: trials 0 … n−1 of the sweep (``--cpu-trials``, base seed 0) of each strategy, run one after
 another in one fresh process, each timed by the process's CPU time (``time.process_time``), so other
@@ -14,7 +14,9 @@ a temporary directory (removed at the end), in a process of the same Python with
 
 Scaling: the sweep (``--trials``, the template with ``--set``) with 1 and with K local worker processes,
 each a fresh sweep into a temporary directory timed end to end (wall time, worker start-up and kernel
-loading included); the runs must store identical records. The goal is ≥ 90 % efficiency at 1000 trials.
+loading included); the runs must store identical records. The goal is ≥ 90 % efficiency at 1000 trials
+(``--cpu-trials 0 --trials 1000`` on an otherwise idle machine: each run also prints how many cores it kept
+busy on average, and fewer than its workers means other work had the machine).
 """
 
 from __future__ import annotations
