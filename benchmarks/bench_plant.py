@@ -9,7 +9,7 @@ through ``Plant.advance`` as the simulation drives them: the command held over w
 period (10 ms, 100 Hz); the built-in plant also in one kernel call per command phase (7–10 s), plain
 or recording the observation at every control tick inside the call (``every``/``ticks``, the loop's
 held commands). Each figure is the median over ``--repeats`` drives of the CPU time of this process
-(``time.process_time``: other load on the machine does not count). The default scenario's target
+(``time.process_time``: other load on the machine slows it only through shared caches and cores). The default scenario's target
 wall is moved 60 m away so that nothing but the ground touches the MuJoCo cart.
 """
 

@@ -4,13 +4,14 @@ Run: ``.venv/bin/python benchmarks/bench_sweep.py [--baseline 87b16e9] [--cpu-tr
 [--workers 1 2] [--set control.base=arc]`` (prints the figures quoted in docs/sweep.md).
 
 Per core: trials 0 … n−1 of the sweep (``--cpu-trials``, base seed 0) of each strategy, run one after
-another in one fresh process, each timed by the process's CPU time (``time.process_time``), so other
-load on the machine does not count. The process first runs trial 0 of each strategy untimed: for HEAD
-that loads every compiled kernel from the on-disk cache (or compiles them, the first time), which a
-sweep pays once per worker; for the baseline it is the same warm-up. The rate is n / Σ CPU time.
-``--baseline COMMIT`` runs the same trials with that commit's code: a detached ``git worktree`` of it in
-a temporary directory (removed at the end), in a process of the same Python with ``PYTHONPATH`` on its
-``src``. HEAD is the working tree of this checkout, run the same way.
+another in one fresh process, each timed by the process's CPU time (``time.process_time``): other load
+on the machine then slows it only through the caches and cores they share. The process first runs
+trial 0 of each strategy untimed: for HEAD that loads every compiled kernel from the on-disk cache (or
+compiles them, the first time), which a sweep pays once per worker; for the baseline it is the same
+warm-up. The rate is n / Σ CPU time. ``--baseline COMMIT`` runs the same trials with that commit's
+code: a detached ``git worktree`` of it in a temporary directory (removed at the end), in a process of
+the same Python with ``PYTHONPATH`` on its ``src``. HEAD is the working tree of this checkout, run the
+same way.
 
 Scaling: the sweep (``--trials``, the template with ``--set``) with 1 and with K local worker processes,
 each a fresh sweep into a temporary directory timed end to end (wall time, worker start-up and kernel
