@@ -15,9 +15,10 @@ same way.
 
 Scaling: the sweep (``--trials``, the template with ``--set``) with 1 and with K local worker processes,
 each a fresh sweep into a temporary directory timed end to end (wall time, worker start-up and kernel
-loading included); the runs must store identical records. The goal is ≥ 90 % efficiency at 1000 trials
-(``--cpu-trials 0 --trials 1000`` on an otherwise idle machine: each run also prints how many cores it kept
-busy on average, and fewer than its workers means other work had the machine).
+loading included; on a cold cache the kernels are compiled first, untimed, as ``ncsm sweep`` does); the
+runs must store identical records. The goal is ≥ 90 % efficiency at 1000 trials (``--cpu-trials 0
+--trials 1000`` on an otherwise idle machine: each run also prints how many cores it kept busy on
+average, and fewer than its workers means other work had the machine).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from ncsm.experiments.backends import open_backend
-from ncsm.experiments.runner import run_sweep, run_trial
+from ncsm.experiments.runner import compile_kernels, run_sweep, run_trial
 from ncsm.experiments.spec import SweepSpec, load_spec, trial_scenarios
 from ncsm.experiments.stats import wilson_interval
 from ncsm.experiments.store import SweepStore, read_records
@@ -142,6 +143,7 @@ def timed_sweep(spec: SweepSpec, workers: int, out: Path) -> tuple[float, float]
 def scaling(spec: SweepSpec, workers: list[int]) -> None:
     """Trials per minute of the sweep on each worker count, the speed-ups over the first, the engagement."""
     print(f"scaling: {spec.trials} trials of {spec.source} {' '.join(spec.overrides)} (base {spec.template.control.base})")
+    compile_kernels(lambda line: print(f"  {line}", flush=True))  # untimed, as ``ncsm sweep`` does before its workers
     with tempfile.TemporaryDirectory() as tmp:
         rates: dict[int, float] = {}
         records = []
