@@ -191,7 +191,7 @@ def frames(n: int, rng: np.random.Generator, sigma: float = 0.1) -> list[VisualS
         uv = np.stack([pinhole(cam, P)[0] for cam in CAMS]) + rng.normal(0.0, sigma, (len(CAMS), len(P), 2))
         t = k / SC.vision.rate_hz
         out.append(VisualSample(t_taken=t, t_delivered=t, cues_uv=uv, target_uv=np.full((len(CAMS), 2), np.nan),
-                                encoders=Encoders(t=t, wheel_angles=np.zeros(2), theta3=float(th))))
+                                encoders=Encoders(t=t, wheel_angles=np.zeros(2), theta3=float(th)), sees_target=False))
     return out
 
 
