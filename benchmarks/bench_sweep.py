@@ -4,14 +4,14 @@ Run: ``.venv/bin/python benchmarks/bench_sweep.py [--baseline 87b16e9] [--cpu-tr
 [--workers 1 2] [--set control.base=arc]`` (prints the figures quoted in docs/sweep.md).
 
 Per core: trials 0 … n−1 of the sweep (``--cpu-trials``, base seed 0) of each strategy, run one after
-another in one fresh process, each timed by the process's CPU time (``time.process_time``): other load
-on the machine then slows it only through the caches and cores they share. The process first runs
-trial 0 of each strategy untimed: for HEAD that loads every compiled kernel from the on-disk cache (or
-compiles them, the first time), which a sweep pays once per worker; for the baseline it is the same
-warm-up. The rate is n / Σ CPU time. ``--baseline COMMIT`` runs the same trials with that commit's
-code: a detached ``git worktree`` of it in a temporary directory (removed at the end), in a process of
-the same Python with ``PYTHONPATH`` on its ``src``. HEAD is the working tree of this checkout, run the
-same way.
+another in one fresh process (``trial_cpu.py``), each timed by the process's CPU time
+(``time.process_time``): other load on the machine then slows it only through the caches and cores they
+share. The process first runs trial 0 of each strategy untimed: for HEAD that loads every compiled
+kernel from the on-disk cache (or compiles them, the first time), which a sweep pays once per worker;
+for the baseline it is the same warm-up. The rate is n / Σ CPU time. ``--baseline COMMIT`` runs the same
+trials with that commit's code: a detached ``git worktree`` of it in a temporary directory (removed at
+the end), in a process of the same Python with ``PYTHONPATH`` on its ``src``. HEAD is the working tree
+of this checkout, run the same way.
 
 Scaling: the sweep (``--trials``, the template with ``--set``) with 1 and with K local worker processes,
 each a fresh sweep into a temporary directory timed end to end (wall time, worker start-up and kernel
@@ -34,46 +34,22 @@ from pathlib import Path
 from typing import Any
 
 from ncsm.experiments.backends import open_backend
-from ncsm.experiments.runner import compile_kernels, run_sweep, run_trial
-from ncsm.experiments.spec import SweepSpec, load_spec, trial_scenarios
+from ncsm.experiments.runner import compile_kernels, run_sweep
+from ncsm.experiments.spec import SweepSpec, load_spec
 from ncsm.experiments.stats import wilson_interval
 from ncsm.experiments.store import SweepStore, read_records
+from trial_cpu import BASE_SEED, STRATEGIES
 
 ROOT = Path(__file__).resolve().parents[1]
-STRATEGIES = ("arc", "servo-trace", "servo-horizontal")
-BASE_SEED = 0
 
 
 # ---------------------------------------------------------------- per core: CPU time of trials in one process
 
 
-def trial_cpu_times(scenario: str, trials: int) -> dict[str, Any]:
-    """CPU time (s) of trials 0 … trials−1 of each strategy in this process, after an untimed trial 0 of each,
-    and whether each engaged; with the warm-up's wall time (s) and the file the ncsm measured came from."""
-    import ncsm
-
-    specs = {base: load_spec(scenario, trials, BASE_SEED, [f"control.base={base}"]) for base in STRATEGIES}
-    start = time.perf_counter()
-    for spec in specs.values():
-        run_trial(next(trial_scenarios(spec, [0]))[1])
-    warm_s = time.perf_counter() - start
-    cpu: dict[str, list[float]] = {}
-    engaged: dict[str, list[bool]] = {}
-    for base, spec in specs.items():
-        cpu[base], engaged[base] = [], []
-        for _, sc in trial_scenarios(spec, range(trials)):
-            t0 = time.process_time()
-            record = run_trial(sc)
-            cpu[base].append(time.process_time() - t0)
-            engaged[base].append(bool(record["engaged"]))
-    return {"ncsm": ncsm.__file__, "warm_s": warm_s, "cpu_s": cpu, "engaged": engaged}
-
-
 def measure_checkout(src: Path, scenario: str, trials: int) -> dict[str, Any]:
-    """``trial_cpu_times`` in a fresh process of this Python importing ncsm from ``src``."""
+    """``trial_cpu.trial_cpu_times`` in a fresh process of this Python importing ncsm from ``src``."""
     env = {**os.environ, "PYTHONPATH": str(src)}
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--cpu-only", "--scenario", scenario,
-           "--cpu-trials", str(trials)]
+    cmd = [sys.executable, str(Path(__file__).with_name("trial_cpu.py")), scenario, str(trials)]
     out = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True)
     if out.returncode != 0:
         sys.exit(f"bench_sweep: the measurement with {src} failed:\n{out.stderr.strip()}")
@@ -92,7 +68,7 @@ def git(*args: str) -> str:
 
 
 def measure_commit(commit: str, scenario: str, trials: int) -> tuple[str, dict[str, Any]]:
-    """(short hash, ``trial_cpu_times``) of ``commit``'s code, from a temporary detached worktree of it."""
+    """(short hash, ``measure_checkout``) of ``commit``'s code, from a temporary detached worktree of it."""
     full = git("rev-parse", "--verify", f"{commit}^{{commit}}")
     short = git("rev-parse", "--short", full)
     with tempfile.TemporaryDirectory(prefix="bench-sweep-") as tmp:
@@ -174,13 +150,7 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=100, help="trials of the scaling sweeps (default 100; 0 skips)")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--set", dest="overrides", action="append", default=[], help="TABLE.KEY=VALUE for scaling")
-    parser.add_argument("--cpu-only", action="store_true",
-                        help="only time the per-core trials with the ncsm this process imports; print JSON "
-                             "(what this benchmark runs for each checkout)")
     args = parser.parse_args()
-    if args.cpu_only:
-        print(json.dumps(trial_cpu_times(args.scenario, args.cpu_trials)))
-        return
     if args.cpu_trials > 0:
         results = {"HEAD": measure_checkout(ROOT / "src", args.scenario, args.cpu_trials)}
         if args.baseline:

@@ -1,0 +1,48 @@
+"""CPU time of sweep trials in this process, printed as one JSON line: what ``bench_sweep.py`` runs against
+each checkout it compares (HEAD, a baseline commit) with ``PYTHONPATH`` on that checkout's ``src``.
+
+Run: ``python benchmarks/trial_cpu.py SCENARIO TRIALS`` (the sweep file, the trials per strategy).
+
+It imports only what every version of ncsm since the sweep runner has: ``load_spec``, ``trial_scenarios``,
+``run_trial``. Trials 0 … TRIALS−1 of the sweep (base seed 0) of each strategy run one after another,
+each timed by ``time.process_time``, after an untimed trial 0 of each strategy (the warm-up: it loads
+compiled kernels, or compiles them on a cold cache, where the version has any).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from typing import Any
+
+import ncsm
+from ncsm.experiments.runner import run_trial
+from ncsm.experiments.spec import load_spec, trial_scenarios
+
+STRATEGIES = ("arc", "servo-trace", "servo-horizontal")
+BASE_SEED = 0
+
+
+def trial_cpu_times(scenario: str, trials: int) -> dict[str, Any]:
+    """CPU time (s) of trials 0 … trials−1 of each strategy in this process, after an untimed trial 0 of each,
+    and whether each engaged; with the warm-up's wall time (s) and the file the ncsm measured came from."""
+    specs = {base: load_spec(scenario, trials, BASE_SEED, [f"control.base={base}"]) for base in STRATEGIES}
+    start = time.perf_counter()
+    for spec in specs.values():
+        run_trial(next(trial_scenarios(spec, [0]))[1])
+    warm_s = time.perf_counter() - start
+    cpu: dict[str, list[float]] = {}
+    engaged: dict[str, list[bool]] = {}
+    for base, spec in specs.items():
+        cpu[base], engaged[base] = [], []
+        for _, sc in trial_scenarios(spec, range(trials)):
+            t0 = time.process_time()
+            record = run_trial(sc)
+            cpu[base].append(time.process_time() - t0)
+            engaged[base].append(bool(record["engaged"]))
+    return {"ncsm": ncsm.__file__, "warm_s": warm_s, "cpu_s": cpu, "engaged": engaged}
+
+
+if __name__ == "__main__":
+    print(json.dumps(trial_cpu_times(sys.argv[1], int(sys.argv[2]))))
