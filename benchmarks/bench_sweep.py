@@ -1,59 +1,163 @@
-"""Sweep throughput: the same trials with 1 and with K local worker processes; trials per minute and scaling.
+"""Sweep throughput: maneuvers per second per core for each strategy, HEAD against a baseline commit; 1 → K workers.
 
-Run: ``.venv/bin/python benchmarks/bench_sweep.py [--trials 20] [--workers 1 2] [--set control.base=arc]``
-(prints the figures quoted in docs/sweep.md). Each run is a fresh sweep into a temporary directory,
-timed end to end (worker start-up included); the runs must store identical records.
+Run: ``.venv/bin/python benchmarks/bench_sweep.py [--baseline 87b16e9] [--cpu-trials 3] [--trials 100]
+[--workers 1 2] [--set control.base=arc]`` (prints the figures quoted in docs/sweep.md).
+
+Per core: trials 0 … n−1 of the sweep (``--cpu-trials``, base seed 0) of each strategy, run one after
+another in one fresh process (``trial_cpu.py``), each timed by the process's CPU time
+(``time.process_time``): other load on the machine then slows it only through the caches and cores they
+share. The process first runs trial 0 of each strategy untimed: for HEAD that loads every compiled
+kernel from the on-disk cache (or compiles them, the first time), which a sweep pays once per worker;
+for the baseline it is the same warm-up. The rate is n / Σ CPU time. ``--baseline COMMIT`` runs the same
+trials with that commit's code: a detached ``git worktree`` of it in a temporary directory (removed at
+the end), in a process of the same Python with ``PYTHONPATH`` on its ``src``. HEAD is the working tree
+of this checkout, run the same way.
+
+Scaling: the sweep (``--trials``, the template with ``--set``) with 1 and with K local worker processes,
+each a fresh sweep into a temporary directory timed end to end (wall time, worker start-up and kernel
+loading included; on a cold cache the kernels are compiled first, untimed, as ``ncsm sweep`` does); the
+runs must store identical records. The goal is ≥ 90 % efficiency at 1000 trials (``--cpu-trials 0
+--trials 1000`` on an otherwise idle machine: each run also prints how many cores it kept busy on
+average, and fewer than its workers means other work had the machine).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from ncsm.experiments.backends import open_backend
-from ncsm.experiments.runner import run_sweep
+from ncsm.experiments.runner import compile_kernels, run_sweep
 from ncsm.experiments.spec import SweepSpec, load_spec
 from ncsm.experiments.stats import wilson_interval
 from ncsm.experiments.store import SweepStore, read_records
+from trial_cpu import BASE_SEED, STRATEGIES
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def timed_sweep(spec: SweepSpec, workers: int, out: Path) -> float:
-    """Wall time (s) of a fresh sweep of ``spec`` on ``workers`` local processes into ``out``."""
-    start = time.perf_counter()
+# ---------------------------------------------------------------- per core: CPU time of trials in one process
+
+
+def measure_checkout(src: Path, scenario: str, trials: int) -> dict[str, Any]:
+    """``trial_cpu.trial_cpu_times`` in a fresh process of this Python importing ncsm from ``src``."""
+    env = {**os.environ, "PYTHONPATH": str(src)}
+    cmd = [sys.executable, str(Path(__file__).with_name("trial_cpu.py")), scenario, str(trials)]
+    out = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True)
+    if out.returncode != 0:
+        sys.exit(f"bench_sweep: the measurement with {src} failed:\n{out.stderr.strip()}")
+    result = json.loads(out.stdout.splitlines()[-1])
+    if Path(result["ncsm"]).resolve().parents[1] != src.resolve():  # PYTHONPATH must win over the venv's install
+        sys.exit(f"bench_sweep: the process meant to run {src} imported {result['ncsm']}")
+    return result
+
+
+def git(*args: str) -> str:
+    """Output of a git command in this checkout (exits with git's message on failure)."""
+    out = subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True)
+    if out.returncode != 0:
+        sys.exit(f"bench_sweep: git {' '.join(args)}: {out.stderr.strip()}")
+    return out.stdout.strip()
+
+
+def measure_commit(commit: str, scenario: str, trials: int) -> tuple[str, dict[str, Any]]:
+    """(short hash, ``measure_checkout``) of ``commit``'s code, from a temporary detached worktree of it."""
+    full = git("rev-parse", "--verify", f"{commit}^{{commit}}")
+    short = git("rev-parse", "--short", full)
+    with tempfile.TemporaryDirectory(prefix="bench-sweep-") as tmp:
+        tree = Path(tmp) / short
+        git("worktree", "add", "--detach", "--quiet", str(tree), full)
+        try:
+            return short, measure_checkout(tree / "src", scenario, trials)
+        finally:
+            git("worktree", "remove", "--force", str(tree))
+
+
+def print_rates(results: dict[str, dict[str, Any]], scenario: str, trials: int) -> None:
+    """Maneuvers per CPU second of each strategy for each checkout, and the first's over each other's."""
+    names = list(results)
+    print(f"maneuvers/s per core: trials 0–{trials - 1} of {Path(scenario).name} (base seed {BASE_SEED}) for each "
+          "strategy, CPU time of one process (ms per maneuver in brackets)")
+    print(f"  {'strategy':17}" + "".join(f"{n:>20}" for n in names) + "".join(f"{names[0] + '/' + n:>16}"
+                                                                               for n in names[1:]))
+    for base in STRATEGIES:
+        rates = {n: trials / sum(r["cpu_s"][base]) for n, r in results.items()}
+        cells = "".join(f"{rates[n]:8.2f} ({1e3 / rates[n]:6.0f} ms)" for n in names)
+        ratios = "".join(f"{rates[names[0]] / rates[n]:15.1f}×" for n in names[1:])
+        print(f"  {base:17}{cells}{ratios}")
+    for n, r in results.items():
+        engaged = ", ".join(f"{base} {sum(e)}/{trials}" for base, e in r["engaged"].items())
+        print(f"  {n}: warm-up (trial 0 of each strategy, untimed) {r['warm_s']:.1f} s wall; engaged: {engaged}")
+    print("  (HEAD's warm-up loads its compiled kernels from the on-disk cache, or compiles them when it is cold)")
+
+
+# ---------------------------------------------------------------- scaling: wall time of whole sweeps
+
+
+def cpu_s() -> float:
+    """CPU time (s) of this process and of its finished, waited-for children (the sweep's worker processes)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def timed_sweep(spec: SweepSpec, workers: int, out: Path) -> tuple[float, float]:
+    """Wall and CPU time (s) of a fresh sweep of ``spec`` on ``workers`` local processes into ``out`` (the CPU time
+    of this process and the workers, which have ended when the backend closes)."""
+    start, cpu = time.perf_counter(), cpu_s()
     with open_backend(workers, None, 10.0) as backend, SweepStore(out, spec.manifest()) as store:
         run_sweep(spec, store, backend, lambda p: None)
-    return time.perf_counter() - start
+    return time.perf_counter() - start, cpu_s() - cpu
+
+
+def scaling(spec: SweepSpec, workers: list[int]) -> None:
+    """Trials per minute of the sweep on each worker count, the speed-ups over the first, the engagement."""
+    print(f"scaling: {spec.trials} trials of {spec.source} {' '.join(spec.overrides)} (base {spec.template.control.base})")
+    compile_kernels(lambda line: print(f"  {line}", flush=True))  # untimed, as ``ncsm sweep`` does before its workers
+    with tempfile.TemporaryDirectory() as tmp:
+        rates: dict[int, float] = {}
+        records = []
+        for k in workers:
+            wall, cpu = timed_sweep(spec, k, Path(tmp) / f"w{k}")
+            rates[k] = 60.0 * spec.trials / wall
+            records.append(read_records(Path(tmp) / f"w{k}"))
+            print(f"  --workers {k}: {wall:7.1f} s wall, {rates[k]:7.1f} trials/min; {cpu:7.1f} s CPU, "
+                  f"{cpu / wall:4.2f} cores busy on average", flush=True)
+        assert all(r == records[0] for r in records), "runs with different worker counts stored different records"
+        engaged = sum(r["engaged"] for r in records[0].values())
+    base = workers[0]
+    for k in workers[1:]:
+        speedup = rates[k] / rates[base]
+        print(f"  speed-up {base} → {k} workers: {speedup:.2f}×, scaling efficiency {100 * speedup * base / k:.0f} %")
+    lo, hi = wilson_interval(engaged, spec.trials)
+    print(f"  engaged {engaged}/{spec.trials} (95 % CI {100 * lo:.1f}–{100 * hi:.1f} %); records identical across runs")
+    print("  (fewer cores busy than workers: other work had the machine, so the speed-up says little; with the kernel's"
+          " autogroup scheduling, another session's nice does not give way)")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default=str(ROOT / "scenarios" / "sweep_default.toml"))
-    parser.add_argument("--trials", type=int, default=20)
+    parser.add_argument("--cpu-trials", type=int, default=3,
+                        help="trials per strategy for the per-core rates (default 3; 0 skips them)")
+    parser.add_argument("--baseline", metavar="COMMIT", help="also measure the per-core rates of this commit")
+    parser.add_argument("--trials", type=int, default=100, help="trials of the scaling sweeps (default 100; 0 skips)")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--set", dest="overrides", action="append", default=[])
+    parser.add_argument("--set", dest="overrides", action="append", default=[], help="TABLE.KEY=VALUE for scaling")
     args = parser.parse_args()
-    spec = load_spec(args.scenario, args.trials, None, args.overrides)
-    print(f"{args.trials} trials of {args.scenario} {' '.join(args.overrides)} (base {spec.template.control.base})")
-    with tempfile.TemporaryDirectory() as tmp:
-        rates: dict[int, float] = {}
-        records = []
-        for k in args.workers:
-            wall = timed_sweep(spec, k, Path(tmp) / f"w{k}")
-            rates[k] = 60.0 * args.trials / wall
-            records.append(read_records(Path(tmp) / f"w{k}"))
-            print(f"--workers {k}: {wall:7.1f} s wall, {rates[k]:6.2f} trials/min", flush=True)
-        assert all(r == records[0] for r in records), "runs with different worker counts stored different records"
-        engaged = sum(r["engaged"] for r in records[0].values())
-    base = args.workers[0]
-    for k in args.workers[1:]:
-        speedup = rates[k] / rates[base]
-        print(f"speed-up {base} → {k} workers: {speedup:.2f}×, scaling efficiency {100 * speedup * base / k:.0f} %")
-    lo, hi = wilson_interval(engaged, args.trials)
-    print(f"engaged {engaged}/{args.trials} (95 % CI {100 * lo:.1f}–{100 * hi:.1f} %); records identical across runs")
+    if args.cpu_trials > 0:
+        results = {"HEAD": measure_checkout(ROOT / "src", args.scenario, args.cpu_trials)}
+        if args.baseline:
+            short, results[short] = measure_commit(args.baseline, args.scenario, args.cpu_trials)
+        print_rates(results, args.scenario, args.cpu_trials)
+    if args.trials > 0:
+        scaling(load_spec(args.scenario, args.trials, None, args.overrides), args.workers)
 
 
 if __name__ == "__main__":
