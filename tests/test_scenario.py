@@ -418,3 +418,15 @@ def test_seeds_have_one_range():
     for seed in (2**63, 2**70, -1):
         with pytest.raises(ScenarioError, match=rf"^run\.seed: must be in \[0, 9223372036854775807\], got {seed}$"):
             parse_scenario(f"[run]\nseed = {seed}\n")
+
+
+def test_negative_zero_is_read_as_zero():
+    """A model error of -0.0 (found by the fuzzer) drew from uniform(+0.0, -0.0): numpy refuses high < low."""
+    from ncsm.belief import make_belief
+
+    sc = parse_scenario("[model]\ncamera_rotation_error_deg = -0.0\ncamera_position_error = -0.0\n")
+    assert math.copysign(1.0, sc.model.camera_rotation_error_deg) == 1.0  # +0.0, exactly (a conversion)
+    belief = make_belief(sc, np.random.default_rng(0))  # raised ValueError before
+    for nominal, true in zip(belief.cameras, sc.cameras, strict=True):  # no pose error: the true pose
+        assert np.allclose(nominal.R_KC, true.R_KC, rtol=0, atol=1e-15)
+        assert np.allclose(nominal.p_KO, true.position, rtol=0, atol=1e-15)

@@ -77,8 +77,9 @@ def check_writable_directory(path: Path) -> None:
 
 
 def _note_compile() -> None:
-    """Say why the first run of a version of ncsm is slow (its kernels compile; ``ncsm.jit``)."""
-    if not jit.compiled():
+    """Tell a person at a terminal why the first run of a version of ncsm is slow (its kernels compile;
+    ``ncsm.jit``). Not when stderr is a file or a pipe: there the contract is one line for an error."""
+    if sys.stderr.isatty() and not jit.cache_dir().exists():
         print("ncsm: the first run of this version compiles its kernels (cached on disk; a few minutes once)",
               file=sys.stderr, flush=True)
 

@@ -540,7 +540,7 @@ def _convert(raw: Any, tp: Any, path: str) -> Any:
             raise ScenarioError(f"{path}: must be finite, got an integer of {len(str(raw))} digits") from None
         if not math.isfinite(value):
             raise ScenarioError(f"{path}: must be finite, got {echo(raw)}")
-        return value
+        return value + 0.0  # -0.0 becomes 0.0: a bound ±x of -0.0 would otherwise be an interval with high < low
     if tp is int:
         if isinstance(raw, bool) or not isinstance(raw, int):
             raise ScenarioError(f"{path}: expected an integer, got {type(raw).__name__} {echo(raw)}")
