@@ -21,11 +21,12 @@ import pandas as pd
 import pytest
 
 from ncsm.cli import main
+from ncsm.errors import ScenarioError
 from ncsm.experiments.backends import max_local_workers
 from ncsm.experiments.errors import SweepError
 from ncsm.experiments.progress import Progress, format_duration, render_progress, render_summary
 from ncsm.experiments.runner import run_trial
-from ncsm.experiments.spec import load_spec, trial_scenarios
+from ncsm.experiments.spec import load_spec, trial_scenarios, trial_seed_sequence, with_fields
 from ncsm.experiments.store import (
     STORE_FILE,
     SUMMARY_FILE,
@@ -108,6 +109,28 @@ def test_trial_k_depends_only_on_template_base_seed_and_k(quick):
     assert all(sc.ranges == () for sc in everything.values())
     other = dict(trial_scenarios(load_spec(quick, trials=20, base_seed=8, overrides=()), [13]))
     assert other[13] != everything[13]
+
+
+def test_trial_seed_sequence_is_the_spawned_child():
+    children = np.random.SeedSequence(7).spawn(20)
+    for k in (0, 13, 19):
+        assert np.array_equal(trial_seed_sequence(7, k).generate_state(8), children[k].generate_state(8))
+    assert not np.array_equal(trial_seed_sequence(7, 1).generate_state(8), children[0].generate_state(8))
+
+
+def test_with_fields_replaces_tables_keeps_the_draw_order_and_fails_like_a_file(quick):
+    spec = load_spec(quick, 5, None, ())
+    sc = with_fields(spec.template, {"target": {"height": [0.3, 0.4]}, "control": {"base": "arc"}})
+    assert sc.control.base == "arc" and sc.start.distance == spec.template.start.distance
+    assert [path for path, _, _ in sc.ranges] == [path for path, _, _ in spec.template.ranges]
+    assert sc.ranges[-1] == ("target.height", 0.3, 0.4)
+    bad = quick.with_name("bad.toml")
+    bad.write_text(quick.read_text() + "\n[vision]\nnoise_px = -1.0\n")
+    with pytest.raises(ScenarioError) as from_file:
+        load_spec(bad, 5, None, ())
+    with pytest.raises(ScenarioError) as from_fields:
+        with_fields(spec.template, {"vision": {"noise_px": -1.0}})
+    assert str(from_fields.value) == str(from_file.value)
 
 
 def test_set_overrides_fields_and_keeps_the_draw_order(quick):

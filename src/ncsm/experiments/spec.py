@@ -1,7 +1,7 @@
 """What a sweep is: a template scenario with ranges, a number of trials, a base seed; trial k's scenario.
 
-Trial k's randomness comes from child k of ``numpy.random.SeedSequence(base_seed).spawn(trials)``:
-its generator first draws the trial's ``[run] seed`` (which drives the nominal model's errors and
+Trial k's randomness comes from child k of ``numpy.random.SeedSequence(base_seed).spawn(trials)``
+(``trial_seed_sequence``): its generator first draws the trial's ``[run] seed`` (which drives the nominal model's errors and
 the image noise inside ``simulate``) and then the declared ranges, in declaration order. So trial k
 depends only on (template, base_seed, k): not on the number of workers, nor on the order in which
 trials finish, nor on which trials were run before an interruption.
@@ -10,7 +10,7 @@ trials finish, nor on which trials were run before an interruption.
 from __future__ import annotations
 
 import tomllib
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -60,7 +60,7 @@ def load_spec(path: str | Path, trials: int, base_seed: int | None, overrides: S
     template = load_scenario(path, allow_ranges=True)
     for item in overrides:
         template = apply_override(template, item)
-    _check_ranges(template)
+    check_ranges(template)
     seed = template.run.seed if base_seed is None else base_seed  # [run] seed: in range, checked by the loader
     return SweepSpec(template=template, trials=trials, base_seed=seed, source=str(path), overrides=tuple(overrides))
 
@@ -81,18 +81,31 @@ def apply_override(template: Scenario, item: str) -> Scenario:
         value = tomllib.loads(f"v = {text}")["v"]
     except (ValueError, RecursionError):  # not a TOML value (TOMLDecodeError is a ValueError): a bare word
         value = text.strip()
-    data = template.to_dict()  # ranges written back into their fields as [lo, hi]
-    data.setdefault(table, {})[key] = value
     try:
-        updated = scenario_from_dict(data, allow_ranges=True)
+        return with_fields(template, {table: {key: value}})
     except ScenarioError as e:
         raise ScenarioError(f"--set {shown}: {e}") from None
+
+
+def with_fields(template: Scenario, tables: Mapping[str, Any]) -> Scenario:
+    """``template`` with some fields of some tables replaced (``{"control": {"base": "arc"}}``; ``camera``: the
+    whole list of ``[[camera]]`` tables), validated like a file whose tables say so: ranges allowed, and a
+    bad value raises the ScenarioError the same file would. Ranges keep their declared order (it is the
+    draw order); a new range goes last."""
+    data = template.to_dict()  # ranges written back into their fields as [lo, hi]
+    for table, values in tables.items():
+        current = data.get(table)
+        if isinstance(values, Mapping) and isinstance(current, dict):
+            data[table] = {**current, **values}
+        else:  # a new table, the camera list, or not a table at all (then the loader says so)
+            data[table] = values
+    updated = scenario_from_dict(data, allow_ranges=True)
     order = [path for path, _, _ in template.ranges]
     ranges = sorted(updated.ranges, key=lambda r: order.index(r[0]) if r[0] in order else len(order))
     return replace(updated, ranges=tuple(ranges))
 
 
-def _check_ranges(template: Scenario) -> None:
+def check_ranges(template: Scenario) -> None:
     """Every range must have an effect (the loader already checked both ends of each)."""
     for path, _, _ in template.ranges:
         if template.start.pose is not None and path in RELATIVE_START_FIELDS:
@@ -101,9 +114,13 @@ def _check_ranges(template: Scenario) -> None:
 
 def trial_scenarios(spec: SweepSpec, trials: Iterable[int]) -> Iterator[tuple[int, Scenario]]:
     """(k, resolved scenario of trial k) for each k in ``trials``."""
-    children = np.random.SeedSequence(spec.base_seed).spawn(spec.trials)
     for k in trials:
-        yield k, trial_scenario(spec.template, children[k])
+        yield k, trial_scenario(spec.template, trial_seed_sequence(spec.base_seed, k))
+
+
+def trial_seed_sequence(base_seed: int, k: int) -> np.random.SeedSequence:
+    """Child k of ``SeedSequence(base_seed).spawn(n)`` for any n > k, made directly (no k siblings made first)."""
+    return np.random.SeedSequence(base_seed, spawn_key=(k,))
 
 
 def trial_scenario(template: Scenario, seed_sequence: np.random.SeedSequence) -> Scenario:
