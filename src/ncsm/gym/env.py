@@ -168,7 +168,7 @@ class CameraSpaceReachEnv(gymnasium.Env):
         self._steps += 1
         if self._source is not None:
             cmd = self._pending
-            if not np.array_equal(np.asarray(action, dtype=np.float32), self.scale.action(cmd)):
+            if not np.array_equal(np.asarray(action, dtype=np.float32), self._pending_action):
                 raise ValueError("action: this env is driven by its attached command source (CSMPolicy); step() takes "
                                  "the action that source's policy returned for this tick")
         else:
@@ -215,7 +215,7 @@ class CameraSpaceReachEnv(gymnasium.Env):
     @property
     def source_action(self) -> np.ndarray:
         """The action (3,) float32 that stands for the attached source's command at this tick (``step`` wants it)."""
-        return self.scale.action(self._pending)
+        return self._pending_action.copy()
 
     def result(self) -> SimResult:
         """The simulation's result so far (the episode's status and message; the source's diagnostics)."""
@@ -270,7 +270,7 @@ class CameraSpaceReachEnv(gymnasium.Env):
         except EstimationError as e:  # as simulate: the controller cannot go on, the run ends with a record
             self._end("aborted", f"estimation failed at t = {call[0]:.3f} s: {e}")
             return None
-        self._pending = cmd
+        self._pending, self._pending_action = cmd, self.scale.action(cmd)
         if cmd.status is not None:
             self._sim.apply(cmd)
             self._end(cmd.status, "")

@@ -78,7 +78,7 @@ def camera_space_distance(achieved_goal: ArrayLike, desired_goal: ArrayLike) -> 
     """The largest over the cameras of |achieved_j − desired_j| (px), for goals (..., 2J) of J image points."""
     a, d = np.asarray(achieved_goal, dtype=float), np.asarray(desired_goal, dtype=float)
     diff = (a - d).reshape(*np.broadcast_shapes(a.shape, d.shape)[:-1], -1, 2)
-    return np.linalg.norm(diff, axis=-1).max(axis=-1)
+    return np.sqrt(np.square(diff).sum(axis=-1)).max(axis=-1)
 
 
 @dataclass(frozen=True)
