@@ -152,7 +152,7 @@ class CameraSpaceReachEnv(gymnasium.Env):
         t, enc, _ = call
         self._ref = (enc.theta3, 0.0, t)  # an agent's arm reference: where the arm starts, at rest
         self._previous = enc
-        self._rates = np.zeros(3)
+        self._rates = np.zeros(3)  # θ̇1, θ̇2, θ̇3 (rad/s) over the last tick, from the encoders
         self._call = call
         if self._source is not None:
             self._source.start(self.belief)
@@ -161,6 +161,8 @@ class CameraSpaceReachEnv(gymnasium.Env):
         return obs, self._info(float(camera_space_distance(obs["achieved_goal"], obs["desired_goal"])), 0)
 
     def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
+        """One control tick under ``action`` (clipped into the box; with a source attached, the source's command
+        instead, ``action`` being the one that stands for it): (observation, reward, terminated, truncated, info)."""
         if self._sim is None or self._status is not None:
             raise gymnasium.error.ResetNeeded("the episode has ended (or not begun): call reset()")
         a, clipped = clip_action(action)
@@ -278,6 +280,7 @@ class CameraSpaceReachEnv(gymnasium.Env):
         return cmd
 
     def _take(self, samples: list[VisualSample]) -> None:
+        """Delivered samples: into the env's C, the count of frames without B, the observation's latest points."""
         for s in samples:
             self._goals.add(s)
             self._missing = 0 if s.sees_target else self._missing + 1
