@@ -122,10 +122,12 @@ def scaling(spec: SweepSpec, workers: list[int]) -> None:
     compile_kernels(lambda line: print(f"  {line}", flush=True))  # untimed, as ``ncsm sweep`` does before its workers
     with tempfile.TemporaryDirectory() as tmp:
         rates: dict[int, float] = {}
+        starved = False  # a run kept fewer cores busy than it had workers (with a margin for start-up)
         records = []
         for k in workers:
             wall, cpu = timed_sweep(spec, k, Path(tmp) / f"w{k}")
             rates[k] = 60.0 * spec.trials / wall
+            starved |= cpu / wall < 0.9 * k
             records.append(read_records(Path(tmp) / f"w{k}"))
             print(f"  --workers {k}: {wall:7.1f} s wall, {rates[k]:7.1f} trials/min; {cpu:7.1f} s CPU, "
                   f"{cpu / wall:4.2f} cores busy on average", flush=True)
@@ -137,8 +139,9 @@ def scaling(spec: SweepSpec, workers: list[int]) -> None:
         print(f"  speed-up {base} → {k} workers: {speedup:.2f}×, scaling efficiency {100 * speedup * base / k:.0f} %")
     lo, hi = wilson_interval(engaged, spec.trials)
     print(f"  engaged {engaged}/{spec.trials} (95 % CI {100 * lo:.1f}–{100 * hi:.1f} %); records identical across runs")
-    print("  (fewer cores busy than workers: other work had the machine, so the speed-up says little; with the kernel's"
-          " autogroup scheduling, another session's nice does not give way)")
+    if starved:
+        print("  (fewer cores busy than workers: other work had the machine, so the speed-up says little; with the "
+              "kernel's autogroup scheduling, another session's nice does not give way)")
 
 
 def main() -> None:

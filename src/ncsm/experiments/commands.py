@@ -10,7 +10,6 @@ from pathlib import Path
 from ncsm.experiments.backends import open_backend
 from ncsm.experiments.errors import SweepError
 from ncsm.experiments.progress import ProgressBar, render_summary
-from ncsm.experiments.report import write_report
 from ncsm.experiments.runner import compile_kernels, run_sweep
 from ncsm.experiments.spec import load_spec
 from ncsm.experiments.store import SweepStore, read_records
@@ -67,6 +66,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
+    from ncsm.experiments.report import write_report  # matplotlib only when a report is asked for (≈ 0.5 s)
+
     paths = write_report(args.directories, args.out, args.html)
     print(f"wrote {paths[0]}" + (f" and {', '.join(p.name for p in paths[1:])}" if len(paths) > 1 else ""))
     return 0
