@@ -20,6 +20,7 @@ from ncsm.record import engagement_error_m, result_record
 from ncsm.scenario import Scenario, Vision, scenario_from_dict
 from ncsm.sensors.vision import Encoders, VisualSample
 from ncsm.sim import simulate
+from ncsm.trajectory import Quintic
 
 SHORT = replace(Scenario(), run=replace(Scenario().run, duration_s=3.0))
 
@@ -140,3 +141,13 @@ def test_estimation_failure_ends_the_run_as_aborted_with_a_record():
     assert rec["status"] == "aborted" and not rec["engaged"]
     assert rec["message"].startswith("estimation failed at t = 0.500 s")
     assert res.time_s == pytest.approx(0.5)
+
+
+def test_a_held_command_samples_its_plan_at_the_tick_and_keeps_its_wheel_rates():
+    plan = Quintic.between(1.0, 2.0, 0.1, 0.0, 0.0, 0.5)
+    cmd = Command(1.0, (2.0, 3.0), 0.1, 0.0, phase="engage", plan=plan, hold_until=3.0)
+    held = cmd.held(2.0)  # the plan's midpoint: halfway, at its peak rate 1.875·Δθ/T
+    assert held.t == 2.0 and held.wheel_rates == (2.0, 3.0) and held.hold_until == 3.0 and held.plan is plan
+    assert abs(held.theta3_ref - 0.3) < 1e-12 and abs(held.theta3_rate_ref - 1.875 * 0.4 / 2.0) < 1e-12
+    plain = cmd._replace(plan=None)
+    assert plain.held(2.0) is plain  # no plan: the reference ramps from the command's own time

@@ -211,8 +211,8 @@ class Simulation:
             if cmd is not None and not delivered and t < cmd.hold_until:  # the controller's promise (Command)
                 if self._tick:
                     if cmd.plan is not None:  # the reference the controller would send: its plan at this tick
-                        q, v, _ = cmd.plan.evaluate(t)
-                        self._ref = (q, v, t)
+                        held = cmd.held(t)
+                        self._ref = (held.theta3_ref, held.theta3_rate_ref, t)
                     q, v, t_ref = self._ref
                     self._recorder.add(t, obs, cmd.wheel_rates, q + v * (t - t_ref))
                 continue

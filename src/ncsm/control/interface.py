@@ -45,6 +45,15 @@ class Command(NamedTuple):
     plan: Quintic | None = None
     hold_until: float = -math.inf
 
+    def held(self, t: float) -> Command:
+        """The command this one promises for a control tick at t (s) inside its hold: the same wheel rates
+        and, with a ``plan``, the arm reference sampled from it at t (without one, this command: its
+        reference keeps ramping from its own time)."""
+        if self.plan is None:
+            return self
+        q, v, _ = self.plan.evaluate(t)
+        return self._replace(t=t, theta3_ref=q, theta3_rate_ref=v)
+
 
 class Controller(Protocol):
     """A control strategy. Construct with ``(belief)``; then call ``update`` at every control tick and

@@ -24,16 +24,6 @@ from ncsm.sensors.vision import Encoders, VisualSample
 from ncsm.sim import ControllerFactory
 
 
-def held_command(cmd: Command, t: float) -> Command:
-    """What a command promises for a tick at t (s) inside its hold, as ``ncsm.sim`` samples it: the same wheel
-    rates, the arm reference from its plan at t (or, without a plan, its own reference, still ramped from
-    its time)."""
-    if cmd.plan is None:
-        return cmd
-    q, v, _ = cmd.plan.evaluate(t)
-    return cmd._replace(t=t, theta3_ref=q, theta3_rate_ref=v)
-
-
 class CSMPolicy:
     """The controller ``[control]`` names (``make_controller``: the CSM maneuver) driving ``env`` exactly.
 
@@ -66,7 +56,7 @@ class CSMPolicy:
         assert self._controller is not None
         held = self._held
         if held is not None and not samples and t < held.hold_until:
-            return held_command(held, t)._replace(hold_until=-math.inf)
+            return held.held(t)._replace(hold_until=-math.inf)
         self._held = self._controller.update(t, encoders, samples)
         return self._held._replace(hold_until=-math.inf)  # the env calls at every tick: no hold to run
 
