@@ -29,6 +29,15 @@ heading_deg = [-15.0, 15.0]
 [target]
 height = [0.25, 0.60]
 """
+QUICK_SWEEP_TOML = """
+[start]
+distance = [2.0, 5.0]
+bearing_deg = [-30.0, 30.0]
+[control]
+base = "open-loop"
+[run]
+duration_s = 0.5
+"""  # real trials that cost almost nothing: a scripted half-second drive from drawn starts
 FAILURES = ("timeout", "lost-target", "aborted")
 
 

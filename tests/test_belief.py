@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import gc
 import math
 
 import numpy as np
@@ -10,26 +9,14 @@ import pytest
 
 from ncsm.belief import make_belief
 from ncsm.scenario import Scenario
-
-
-def _reachable(root) -> list:
-    """Every object reachable from ``root`` through references (Python's own view of the graph)."""
-    seen: dict[int, object] = {}
-    stack = [root]
-    while stack:
-        o = stack.pop()
-        if id(o) in seen or isinstance(o, type):
-            continue
-        seen[id(o)] = o
-        stack.extend(gc.get_referents(o))
-    return list(seen.values())
+from reachability import reachable
 
 
 def _truth_objects(sc: Scenario) -> list:
     """The true tables and every mutable or composite object inside them."""
     objs = []
     for table in (sc.platform, sc.motors, sc.arm, sc.target, sc.start, sc.vision, sc.model, sc.run, *sc.cameras):
-        objs += [o for o in _reachable(table) if not isinstance(o, (int, float, str, bool, type(None))) and o != ()]
+        objs += [o for o in reachable(table).values() if not isinstance(o, (int, float, str, bool, type(None))) and o != ()]
     objs.append(sc)
     return objs
 
@@ -37,7 +24,7 @@ def _truth_objects(sc: Scenario) -> list:
 def test_no_truth_object_reachable_from_belief():
     sc = Scenario()
     belief = make_belief(sc, np.random.default_rng(0))
-    reach = {id(o) for o in _reachable(belief)}
+    reach = set(reachable(belief))
     leaked = [o for o in _truth_objects(sc) if id(o) in reach]
     assert leaked == []
 
@@ -71,5 +58,5 @@ def test_leak_detector_detects_a_leak():
     sc = Scenario()
     belief = make_belief(sc, np.random.default_rng(0))
     leaky = (belief, sc.cameras[0].position)
-    reach = {id(o) for o in _reachable(leaky)}
+    reach = set(reachable(leaky))
     assert any(id(o) in reach for o in _truth_objects(sc))

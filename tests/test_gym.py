@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import gc
 import json
 import math
 import warnings
@@ -21,6 +20,7 @@ from ncsm.gym import ENV_ID, CameraSpaceReachEnv, CSMPolicy
 from ncsm.gym.spaces import ActionScale
 from ncsm.record import result_record
 from ncsm.sim import simulate
+from reachability import reachable
 
 SWEEP = Path(__file__).parents[1] / "scenarios" / "sweep_default.toml"
 SHORT = {"run": {"duration_s": 1.0}}
@@ -261,18 +261,6 @@ def test_bad_scenario_or_override_raises_what_ncsm_run_says(tmp_path, capsys, to
 # ---------------------------------------------------------------- truth and belief
 
 
-def _reachable_ids(root) -> set[int]:
-    seen: dict[int, object] = {}
-    stack = [root]
-    while stack:
-        o = stack.pop()
-        if id(o) in seen or isinstance(o, type):
-            continue
-        seen[id(o)] = o
-        stack.extend(gc.get_referents(o))
-    return set(seen)
-
-
 class SpySource:
     """A command source that keeps what the env hands it."""
 
@@ -304,9 +292,9 @@ def test_no_truth_reaches_an_agent_or_a_source():
     sc, sim = env.unwrapped.scenario, env.unwrapped._sim
     truth = [sc, sc.platform, sc.motors, sc.arm, sc.target, sc.vision, *sc.cameras, sim, sim.plant]
     for handed in (spy.handed, steps):
-        reach = _reachable_ids(handed)
+        reach = reachable(handed)
         assert not any(id(o) in reach for o in truth)
-    assert id(sim.plant) in _reachable_ids(env.unwrapped)  # the walk finds the plant where it is
+    assert id(sim.plant) in reachable(env.unwrapped)  # the walk finds the plant where it is
 
 
 def test_observations_do_not_depend_on_truth_the_sensors_do_not_see():

@@ -129,6 +129,8 @@ def test_arm_reference_beyond_the_limit_stops_at_the_limit():
         if k == 999:
             loss_1s = plant.energy.stop_loss
     assert top <= hi
+    # Exact, not a tolerance: the stop sets θ3 to the limit (a clamp) and the locked map's rate row is
+    # structurally zero (discretize.exact_step), so no rounding reaches either.
     assert plant.theta3 == hi and plant.theta3_rate == 0.0  # overshoot carries it into the stop, and it stays
     e = plant.energy
     assert e.stop_loss > 0.0  # the impact

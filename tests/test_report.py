@@ -21,17 +21,8 @@ from ncsm.experiments.stats import (
     within_paper_tolerance,
 )
 from ncsm.experiments.store import SweepStore, read_sweep
-from report_helpers import synthetic_sweep
+from report_helpers import QUICK_SWEEP_TOML, synthetic_sweep
 
-QUICK = """
-[start]
-distance = [2.0, 5.0]
-bearing_deg = [-30.0, 30.0]
-[control]
-base = "open-loop"
-[run]
-duration_s = 0.5
-"""
 N = 40
 
 
@@ -71,7 +62,7 @@ def sweep_dir(tmp_path_factory) -> tuple[Path, np.ndarray, np.ndarray]:
     """A sweep directory of N trials: real records of short runs, with outcomes and errors set by a known draw."""
     d = tmp_path_factory.mktemp("report")
     scenario = d / "quick.toml"
-    scenario.write_text(QUICK, encoding="utf-8")
+    scenario.write_text(QUICK_SWEEP_TOML, encoding="utf-8")
     spec = load_spec(scenario, N, None, ())
     rng = np.random.default_rng(2024)
     engaged = rng.random(N) < 0.8
@@ -148,7 +139,7 @@ def test_report_of_a_missing_sweep_exits_2(tmp_path, capsys):
 
 def test_report_of_an_unstarted_sweep_says_so(tmp_path):
     scenario = tmp_path / "quick.toml"
-    scenario.write_text(QUICK, encoding="utf-8")
+    scenario.write_text(QUICK_SWEEP_TOML, encoding="utf-8")
     spec = load_spec(scenario, 5, None, ())
     SweepStore(tmp_path / "s", spec.manifest()).close()
     assert main(["report", str(tmp_path / "s")]) == 0

@@ -14,24 +14,16 @@ import pytest
 from ncsm.cli import main
 from ncsm.experiments.store import STORE_FILE, read_records
 from ncsm.experiments.sweeps import rerun_command
+from report_helpers import QUICK_SWEEP_TOML
 
 NCSM = str(Path(sys.executable).with_name("ncsm"))
-QUICK = """
-[start]
-distance = [2.0, 5.0]
-bearing_deg = [-30.0, 30.0]
-[control]
-base = "open-loop"
-[run]
-duration_s = 0.5
-"""
 
 
 @pytest.fixture(scope="module")
 def sweep(tmp_path_factory) -> Path:
     """A real 3-trial sweep of short runs."""
     d = tmp_path_factory.mktemp("rerun")
-    (d / "quick.toml").write_text(QUICK, encoding="utf-8")
+    (d / "quick.toml").write_text(QUICK_SWEEP_TOML, encoding="utf-8")
     assert main(["sweep", str(d / "quick.toml"), "--trials", "3", "--out", str(d / "s")]) == 0
     return d / "s"
 

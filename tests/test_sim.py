@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import gc
 import json
 import subprocess
 import sys
@@ -21,6 +20,7 @@ from ncsm.scenario import Scenario, Vision, scenario_from_dict
 from ncsm.sensors.vision import Encoders, VisualSample
 from ncsm.sim import simulate
 from ncsm.trajectory import Quintic
+from reachability import reachable
 
 SHORT = replace(Scenario(), run=replace(Scenario().run, duration_s=3.0))
 
@@ -37,18 +37,6 @@ class SpyController:
         return Command(t, (2.0, 2.5), 0.5, 0.0, phase="spy")
 
 
-def _reachable_ids(root) -> dict[int, object]:
-    seen: dict[int, object] = {}
-    stack = [root]
-    while stack:
-        o = stack.pop()
-        if id(o) in seen or isinstance(o, type):
-            continue
-        seen[id(o)] = o
-        stack.extend(gc.get_referents(o))
-    return seen
-
-
 def test_controller_receives_only_measurements_and_belief():
     spies = []
 
@@ -62,7 +50,7 @@ def test_controller_receives_only_measurements_and_belief():
     assert len(spy.inputs) > 100
     for _, enc, samples in spy.inputs:
         assert type(enc) is Encoders and all(type(s) is VisualSample for s in samples)
-    reach = _reachable_ids((spy.belief, spy.inputs))
+    reach = reachable((spy.belief, spy.inputs))
     # No plant, no scenario table, no true camera object is reachable from what the controller got.
     assert not any(isinstance(o, BuiltinPlant) for o in reach.values())
     truth = [sc, sc.platform, sc.motors, sc.arm, sc.target, sc.vision, *sc.cameras]
@@ -143,11 +131,9 @@ def test_estimation_failure_ends_the_run_as_aborted_with_a_record():
     assert res.time_s == pytest.approx(0.5)
 
 
-def test_a_held_command_samples_its_plan_at_the_tick_and_keeps_its_wheel_rates():
+def test_a_held_command_samples_its_plan_at_the_tick_or_ramps_its_own_reference():
     plan = Quintic.between(1.0, 2.0, 0.1, 0.0, 0.0, 0.5)
     cmd = Command(1.0, (2.0, 3.0), 0.1, 0.0, phase="engage", plan=plan, hold_until=3.0)
-    held = cmd.held(2.0)  # the plan's midpoint: halfway, at its peak rate 1.875·Δθ/T
-    assert held.t == 2.0 and held.wheel_rates == (2.0, 3.0) and held.hold_until == 3.0 and held.plan is plan
-    assert abs(held.theta3_ref - 0.3) < 1e-12 and abs(held.theta3_rate_ref - 1.875 * 0.4 / 2.0) < 1e-12
-    plain = cmd._replace(plan=None)
-    assert plain.held(2.0) is plain  # no plan: the reference ramps from the command's own time
+    q, v, t_ref = cmd.reference(2.0)  # the plan's midpoint: halfway, at its peak rate 1.875·Δθ/T
+    assert t_ref == 2.0 and abs(q - 0.3) < 1e-12 and abs(v - 1.875 * 0.4 / 2.0) < 1e-12
+    assert Command(1.0, (2.0, 3.0), 0.1, 0.25).reference(2.0) == (0.1, 0.25, 1.0)  # no plan: a copy of its own

@@ -210,10 +210,7 @@ class Simulation:
             cmd = self.cmd
             if cmd is not None and not delivered and t < cmd.hold_until:  # the controller's promise (Command)
                 if self._tick:
-                    if cmd.plan is not None:  # the reference the controller would send: its plan at this tick
-                        held = cmd.held(t)
-                        self._ref = (held.theta3_ref, held.theta3_rate_ref, t)
-                    q, v, t_ref = self._ref
+                    q, v, t_ref = self._ref = cmd.reference(t)  # what the controller would send at this tick
                     self._recorder.add(t, obs, cmd.wheel_rates, q + v * (t - t_ref))
                 continue
             if self._tick or delivered or cmd is None:

@@ -45,14 +45,14 @@ class Command(NamedTuple):
     plan: Quintic | None = None
     hold_until: float = -math.inf
 
-    def held(self, t: float) -> Command:
-        """The command this one promises for a control tick at t (s) inside its hold: the same wheel rates
-        and, with a ``plan``, the arm reference sampled from it at t (without one, this command: its
-        reference keeps ramping from its own time)."""
+    def reference(self, t: float) -> tuple[float, float, float]:
+        """The arm reference (θ3_r, θ̇3_r, t_ref) this command promises for a control tick at t (s) inside its
+        hold, θ3_r(t') = θ3_r + θ̇3_r (t' − t_ref): sampled from ``plan`` at t, or without a plan its own
+        reference, ramping from its own time."""
         if self.plan is None:
-            return self
+            return self.theta3_ref, self.theta3_rate_ref, self.t
         q, v, _ = self.plan.evaluate(t)
-        return self._replace(t=t, theta3_ref=q, theta3_rate_ref=v)
+        return q, v, t
 
 
 class Controller(Protocol):

@@ -56,7 +56,8 @@ class CSMPolicy:
         assert self._controller is not None
         held = self._held
         if held is not None and not samples and t < held.hold_until:
-            return held.held(t)._replace(hold_until=-math.inf)
+            q, v, t_ref = held.reference(t)
+            return held._replace(t=t_ref, theta3_ref=q, theta3_rate_ref=v, hold_until=-math.inf)
         self._held = self._controller.update(t, encoders, samples)
         return self._held._replace(hold_until=-math.inf)  # the env calls at every tick: no hold to run
 
