@@ -69,7 +69,7 @@ def _drive(sensor: VisionSensor, n_steps: int):
     pose = sc.start_pose
     got = []
     for step in range(n_steps):
-        if sensor.capture_due(step):
+        if step == sensor.next_capture_step:
             sensor.capture(step, pose, np.array([step * 0.01, step * 0.02]), 0.2)
         for s in sensor.deliver(step):
             got.append((step, s))

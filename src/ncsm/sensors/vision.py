@@ -183,10 +183,6 @@ class VisionSensor:
         self.next_capture_step = 0  # the physics step of the next frame: the first step at or after k/rate_hz
         self._queue: deque[tuple[int, VisualSample]] = deque()
 
-    def capture_due(self, step: int) -> bool:
-        """Whether a frame is taken at physics step ``step``."""
-        return step == self.next_capture_step
-
     @property
     def next_event_step(self) -> int:
         """The next physics step at which a frame is taken or a sample is delivered (the loop may jump there)."""
