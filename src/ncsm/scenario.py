@@ -291,7 +291,18 @@ class Control:
         4.0, "px", "below this camera-space error the base switches to look-then-move steps", (0.01, 1000.0)
     )
     tolerance_px: float = fld(
-        0.03, "px", "base motion ends when the camera-space error is below this in every camera", (1e-4, 100.0)
+        0.03, "px", "base motion ends when the camera-space error is below this in every camera, whatever the noise",
+        (1e-4, 100.0),
+    )
+    stop_tolerance_mm: Vec2 = fld(
+        (1.0, 0.25),
+        "mm",
+        "[normal, tangent]: the base also stops when its error is below what its frames resolve or stopped "
+        "improving, if that error maps (refined Jacobian) to less than this; else it ends 'unconverged'",
+        (1e-3, 100.0),
+    )
+    refine: Literal["secant", "none"] = fld(
+        "secant", "", "base image Jacobian: refined from what each look-then-move step did (Broyden), or nominal"
     )
     average_frames: int = fld(
         10, "", "fewest frames of B averaged while standing, for a look-then-move step", (1, 10_000)
@@ -315,7 +326,7 @@ class Control:
         "probe sweep from θ3* + side·first to θ3* + side·second (side away from θ3 = 0, so the tip stays off the surface)",
         (0.01, 90.0),
     )
-    max_fine_steps: int = fld(12, "", "look-then-move steps allowed before the base gives up ('aborted')", (1, 1000))
+    max_fine_steps: int = fld(12, "", "look-then-move steps allowed before the base gives up ('unconverged')", (1, 1000))
     terminal_width_deg: float = fld(
         8.0, "deg", "width of the joint-space weighting around the terminal θ3", (0.1, 180.0)
     )

@@ -297,7 +297,7 @@ def simulate(
                 progress(t)
                 next_progress += 100
             if cmd.status is not None:
-                status = cmd.status
+                status, message = cmd.status, cmd.message
                 break
     except PlantDivergedError as e:
         status, message = "aborted", str(e)

@@ -24,7 +24,8 @@ class Command(NamedTuple):
     rate; the drives follow θ3_r(t) = theta3_ref + theta3_rate_ref·(t' − t)
     until the next command, so a smooth plan stays smooth between calls.
     status: None while running; otherwise the controller's own verdict
-    ("engaged", "lost-target", "aborted", "finished"), which ends the run.
+    ("engaged", "unconverged", "lost-target", "aborted", "finished"), which ends the run;
+    message: why, in one line, when the status alone does not say.
     phase: a short label for plots and records.
     plan, hold_until: a promise that lets the loop skip calls that would change
     nothing (paper §3: the reference trajectory is passed to the joint-level
@@ -44,6 +45,7 @@ class Command(NamedTuple):
     phase: str = ""
     plan: Quintic | None = None
     hold_until: float = -math.inf
+    message: str = ""
 
     def reference(self, t: float) -> tuple[float, float, float]:
         """The arm reference (θ3_r, θ̇3_r, t_ref) this command promises for a control tick at t (s) inside its

@@ -275,7 +275,7 @@ class CameraSpaceReachEnv(gymnasium.Env):
         self._pending, self._pending_action = cmd, self.scale.action(cmd)
         if cmd.status is not None:
             self._sim.apply(cmd)
-            self._end(cmd.status, "")
+            self._end(cmd.status, cmd.message)
             return None
         return cmd
 

@@ -1,0 +1,483 @@
+"""The maneuver's phases (paper §3–4), each a small object with its own state.
+
+A phase's ``update`` sees the maneuver's shared memory (``Context``: the
+camera-space models, the refined Jacobian, the stop rule, B's latest image)
+and one controller call's measurements, and returns a ``Step``: the wheel-rate
+command, the phase that follows (itself while it lasts) and, when the maneuver
+ends, its status and message. ``hold_until`` says until when the phase's
+command stays valid without a new sample (``Command.hold_until``).
+
+    SweepOut → SweepBack → Approach → Look ⇄ Move
+                                        ↓ (once)
+                           ProbeReach → ProbeSweep → ProbeRetract → Look ⇄ Move → Engage
+
+Labels (``Command.phase``, records, plots): sweep, approach, settle (a look),
+step (a move), probe, engage.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import NamedTuple, Protocol
+
+import numpy as np
+
+from ncsm.belief import Belief
+from ncsm.control.base_geometry import image_jacobian, moved_image, target_point_rates
+from ncsm.control.base_strategies import BaseStrategy, BaseView, saturate
+from ncsm.control.camera_models import CameraSpaceEstimator
+from ncsm.control.refinement import SecantJacobian, SecantStep, combined_noise
+from ncsm.control.stopping import Evidence, StopRule, standard_error
+from ncsm.scenario import Control
+from ncsm.sensors.vision import Encoders, VisualSample
+from ncsm.trajectory import Quintic
+
+SETTLE_S = 0.15  # s the wheels get to come to rest before frames are averaged
+SWEEP_MARGIN = math.radians(1.0)  # rad the sweep keeps from the lower joint limit
+WHEEL_ANGLE_GAIN = 8.0  # 1/s: feedback on the wheel-angle plan during a look-then-move step
+NO_RATES = (0.0, 0.0)
+
+
+class FrameAverage:
+    """Running mean and scatter of B's images over the frames of one look (Welford's update: O(1) a frame)."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self._mean: np.ndarray | None = None
+        self._m2: np.ndarray | None = None
+
+    def add(self, b_uv: np.ndarray) -> None:
+        """One frame's image of B (n_cam, 2), px."""
+        self.n += 1
+        if self._mean is None:
+            self._mean, self._m2 = b_uv.astype(float), np.zeros_like(b_uv, dtype=float)
+            return
+        d = b_uv - self._mean
+        self._mean = self._mean + d / self.n
+        self._m2 = self._m2 + d * (b_uv - self._mean)
+
+    @property
+    def mean(self) -> np.ndarray:
+        """(n_cam, 2) the frames' mean, px."""
+        assert self._mean is not None
+        return self._mean.copy()
+
+    @property
+    def max_std(self) -> float:
+        """The largest sample standard deviation (ddof 1) over the image coordinates, px (needs n ≥ 2)."""
+        assert self._m2 is not None and self.n >= 2
+        return math.sqrt(float(self._m2.max()) / (self.n - 1))
+
+    @property
+    def standard_error(self) -> float:
+        """Standard error of the mean's worst coordinate, px (0 with fewer than two frames)."""
+        return standard_error(self.max_std, self.n) if self.n >= 2 else 0.0
+
+
+@dataclass
+class Context:
+    """The maneuver's memory, shared by its phases (belief and estimates only, never truth)."""
+
+    belief: Belief
+    strategy: BaseStrategy
+    est: CameraSpaceEstimator
+    cams: np.ndarray  # the nominal cameras' table (``camera_table``), for the image Jacobian
+    rest: float  # rad: the arm "out of the way" (raised)
+    sweep_low: float  # rad: the sweep's far end, off the hard stop
+    arm_plan: Quintic
+    refinement: SecantJacobian | None
+    stop: StopRule
+    latest: VisualSample | None = None  # the last sample that saw B in every camera
+    missing: int = 0  # consecutive samples without B in some camera
+    p_KB: np.ndarray | None = None  # B's estimated position in K, m
+    theta3_goal: float | None = None
+    b_avg: np.ndarray | None = None  # the last look's averaged image of B (n_cam, 2), px
+    last_error: float | None = None  # the last look's error, px
+    steps: int = 0  # look-then-move steps taken
+    probed: bool = False  # the terminal probe has been done (drives when the stop rule may engage)
+    log: dict[str, list] = field(default_factory=lambda: {"t": [], "error_px": [], "delta": [], "phase": []})
+
+    @property
+    def cfg(self) -> Control:
+        return self.belief.control
+
+    def nominal_jacobian(self, p_KB: np.ndarray) -> np.ndarray:
+        return image_jacobian(self.cams, p_KB, self.belief.wheel_radius, self.belief.track)
+
+    def view(self, b_uv: np.ndarray) -> BaseView:
+        """What the strategy sees for B's image ``b_uv`` (n_cam, 2): traces from C, the refined J."""
+        p_KB, closest, delta, theta, row = self.est.perceive(b_uv, self.strategy.uses_rows)
+        J = self.nominal_jacobian(p_KB)
+        if self.refinement is not None:
+            J = self.refinement.jacobian(J, p_KB)
+        b = self.belief
+        return BaseView(b_uv, closest, delta, theta, row, J, p_KB, self.est.reach(p_KB), b.wheel_radius, b.track)
+
+    def record(self, t: float, label: str, view: BaseView, error_px: float) -> None:
+        self.log["t"].append(t)
+        self.log["error_px"].append(error_px)
+        self.log["delta"].append(view.delta)
+        self.log["phase"].append(label)
+
+    def refit(self) -> None:
+        """Re-estimate C, weighted toward the terminal joint angle (the goal, else B's height)."""
+        theta_terminal = self.theta3_goal
+        if theta_terminal is None and self.p_KB is not None:
+            theta_terminal = self.est.theta3_for_height(self.p_KB[2])
+        self.est.fit(theta_terminal)
+
+    def compensated_target(self, sample: VisualSample, enc: Encoders) -> np.ndarray:
+        """B's image now, from a sample taken ``latency`` ago and the wheel turns since (first order in J)."""
+        d1, d2 = (enc.wheel_angles - sample.encoders.wheel_angles).tolist()
+        if self.p_KB is None or (d1 == 0.0 and d2 == 0.0):
+            return sample.target_uv
+        b = self.belief
+        return moved_image(self.cams, sample.target_uv, self.p_KB, d1, d2, b.wheel_radius, b.track)
+
+    def correction_mm(self, view: BaseView, d_theta: np.ndarray) -> np.ndarray:
+        """|B's displacement in K| (x, y), mm, that the wheel turns d_theta (rad) would make (first order)."""
+        b = self.belief
+        return 1e3 * np.abs(target_point_rates(view.p_KB, b.wheel_radius, b.track)[:2] @ d_theta)
+
+
+class Step(NamedTuple):
+    """A phase's answer to one controller call."""
+
+    rates: tuple[float, float] | np.ndarray  # wheel-rate command, rad/s
+    next: Phase
+    status: str | None = None  # set when the maneuver ends
+    message: str = ""
+
+
+class Phase(Protocol):
+    label: str
+    needs_target: bool  # B must stay in view (the base moves on it); the arm may hide it otherwise
+
+    def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step: ...
+
+    def hold_until(self, ctx: Context, t: float) -> float: ...
+
+
+def _plan_end(ctx: Context) -> float:
+    return ctx.arm_plan.t0 + ctx.arm_plan.T
+
+
+def _last_taken(samples: Sequence[VisualSample]) -> float:
+    return samples[-1].t_taken if samples else -math.inf
+
+
+# ---------------------------------------------------------------- sweep: the "sufficiently rich" arm motion
+
+
+class SweepOut:
+    """The cart stands while the arm sweeps down its range (C gets samples over θ3); B's frames are averaged."""
+
+    label, needs_target = "sweep", False
+
+    def __init__(self) -> None:
+        self.frames = FrameAverage()
+
+    def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
+        _add_target_frames(self.frames, samples)
+        if ctx.arm_plan.done(t):
+            ctx.arm_plan = Quintic.between(t, 0.5 * ctx.cfg.sweep_s, ctx.sweep_low, 0.0, 0.0, ctx.rest)
+            return SweepBack(self.frames).update(ctx, t, enc, ())
+        return Step(NO_RATES, self)
+
+    def hold_until(self, ctx: Context, t: float) -> float:
+        return _plan_end(ctx)
+
+
+class SweepBack:
+    """The arm sweeps back up; when the last sample of the sweep is in, C is fitted and B located."""
+
+    label, needs_target = "sweep", False
+
+    def __init__(self, frames: FrameAverage) -> None:
+        self.frames = frames
+
+    def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
+        _add_target_frames(self.frames, samples)
+        if _last_taken(samples) < _plan_end(ctx):
+            return Step(NO_RATES, self)
+        if not self.frames.n:
+            return Step(NO_RATES, self, "lost-target", "B was not seen in every camera during the sweep")
+        b = self.frames.mean
+        est = ctx.est
+        est.fit(None)
+        est.calibrate_focal(None)
+        est.fit(None)
+        ctx.p_KB = est.locate(b)
+        ctx.refit()
+        ctx.p_KB = est.locate(b)
+        return Step(NO_RATES, Approach())
+
+    def hold_until(self, ctx: Context, t: float) -> float:
+        return math.inf  # decided on samples only
+
+
+def _add_target_frames(frames: FrameAverage, samples: Sequence[VisualSample]) -> None:
+    for s in samples:
+        if s.sees_target:
+            frames.add(s.target_uv)
+
+
+# ---------------------------------------------------------------- approach: continuous servoing
+
+
+class Approach:
+    """The base strategy drives the cart continuously, θ̇ = gain·Δθ (saturated), on latency-compensated
+    images of B, re-evaluated at each frame; below ``fine_px`` the cart stops for a look."""
+
+    label, needs_target = "approach", True
+
+    def __init__(self) -> None:
+        self.rates = np.zeros(2)
+
+    def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
+        if ctx.latest is None or not samples:
+            return Step(self.rates, self)
+        view = ctx.view(ctx.compensated_target(ctx.latest, enc))
+        ctx.p_KB = view.p_KB
+        error = ctx.strategy.error_px(view)
+        ctx.record(t, self.label, view, error)
+        if error < ctx.cfg.fine_px:
+            return Step(NO_RATES, Look(t))
+        b = ctx.belief
+        self.rates = saturate(ctx.cfg.gain * ctx.strategy.direction(view), b.wheel_radius, b.track,
+                              ctx.cfg.speed, ctx.cfg.yaw_rate)
+        return Step(self.rates, self)
+
+    def hold_until(self, ctx: Context, t: float) -> float:
+        return math.inf
+
+
+# ---------------------------------------------------------------- look-then-move
+
+
+@dataclass(frozen=True)
+class Before:
+    """The look a move started from, kept to measure what the move did (the Jacobian's secant)."""
+
+    b_uv: np.ndarray  # (n_cam, 2) averaged image of B, px
+    standard_error: float  # px
+    p_KB: np.ndarray  # B's estimated position in K, m
+    wheel_angles: np.ndarray  # (2,) encoders at the start of the move, rad
+    error_px: float
+
+
+class Look:
+    """The cart stands; after ``SETTLE_S`` B's frames are averaged (more of them near the goal, until their
+    standard error is below ``precision_px``), then the stop rule and the strategy decide: another move,
+    the probe, the engagement, or the end."""
+
+    label, needs_target = "settle", True
+
+    def __init__(self, t: float, before: Before | None = None) -> None:
+        self.t0 = t
+        self.before = before
+        self.frames = FrameAverage()
+        self.extended = False  # averaging on to precision: the error looked unresolvable with fewer frames
+
+    def _frames_needed(self, ctx: Context) -> int:
+        """Frames to average for this look: few while far, until the standard error is below ``precision_px``
+        near the goal (or when the error is within the resolution of fewer frames)."""
+        cfg, n = ctx.cfg, self.frames.n
+        near = self.extended or (ctx.last_error is not None and ctx.last_error < 10.0 * cfg.tolerance_px)
+        if n < cfg.average_frames or not near:
+            return cfg.average_frames
+        needed = math.ceil((self.frames.max_std / cfg.precision_px) ** 2)
+        return min(max(needed, cfg.average_frames), cfg.max_average_frames)
+
+    def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
+        for s in samples:
+            if s.t_taken >= self.t0 + SETTLE_S and s.sees_target:
+                self.frames.add(s.target_uv)
+        if self.frames.n < self._frames_needed(ctx):
+            return Step(NO_RATES, self)
+        cfg = ctx.cfg
+        b = self.frames.mean
+        se = self.frames.standard_error
+        ctx.refit()
+        view = ctx.view(b)
+        error = ctx.strategy.error_px(view)
+        resolution = ctx.stop.resolution(se)
+        if error <= resolution and not self.extended:
+            # Not resolvable with these frames; if more would resolve finer, average on before judging.
+            self.extended = True
+            if self._frames_needed(ctx) > self.frames.n:
+                return Step(NO_RATES, self)
+        ctx.b_avg = b
+        ctx.p_KB = view.p_KB
+        if self._learn(ctx, b, se, enc):
+            view = ctx.view(b)  # the refined J changed: the strategy's correction with it
+        ctx.record(t, self.label, view, error)
+        ctx.last_error = error
+        d_theta = ctx.strategy.direction(view)
+        verdict = ctx.stop.decide(Evidence(error, resolution, ctx.correction_mm(view, d_theta)))
+        if not ctx.probed:
+            if error < cfg.probe_px or verdict.kind != "continue":
+                return Step(NO_RATES, ProbeReach.start(ctx, t, b))
+        elif verdict.kind == "converged":
+            return Step(NO_RATES, Engage.start(ctx, t))
+        elif verdict.kind == "unconverged":
+            return Step(NO_RATES, self, "unconverged", f"base stopped at t = {t:.2f} s: {verdict.reason}")
+        if ctx.steps >= cfg.max_fine_steps:
+            return Step(NO_RATES, self, "unconverged",
+                        f"{cfg.max_fine_steps} look-then-move steps (max_fine_steps) left {error:.4f} px")
+        ctx.steps += 1
+        move = Move.start(ctx, t, enc, d_theta, Before(b, se, view.p_KB, enc.wheel_angles.copy(), error))
+        return move.update(ctx, t, enc, samples)
+
+    def _learn(self, ctx: Context, b: np.ndarray, se: float, enc: Encoders) -> bool:
+        """Fold what the last move did to B's images into the refined Jacobian; whether it changed."""
+        before = self.before
+        if ctx.refinement is None or before is None:
+            return False
+        step = SecantStep(s=enc.wheel_angles - before.wheel_angles, y=(b - before.b_uv).ravel(),
+                          noise_px=combined_noise(before.standard_error, se))
+        return ctx.refinement.update(ctx.nominal_jacobian(before.p_KB), before.p_KB, step)
+
+    def hold_until(self, ctx: Context, t: float) -> float:
+        return math.inf
+
+
+class Move:
+    """One look-then-move step: the strategy's Δθ as a rest-to-rest quintic per wheel, tracked with
+    wheel-angle feedback from the encoders at every control tick."""
+
+    label, needs_target = "step", True
+
+    def __init__(self, plans: tuple[Quintic, Quintic], before: Before) -> None:
+        self.plans = plans
+        self.before = before
+
+    @classmethod
+    def start(cls, ctx: Context, t: float, enc: Encoders, d_theta: np.ndarray, before: Before) -> Move:
+        # Duration from the speed limits (a quintic's peak rate is 1.875·Δθ/T).
+        v_max = ctx.cfg.speed / ctx.belief.wheel_radius
+        T = max(0.4, 1.875 * float(np.max(np.abs(d_theta))) / (0.25 * v_max))
+        th = enc.wheel_angles
+        return cls(tuple(Quintic.between(t, T, th[i], 0.0, 0.0, th[i] + d_theta[i]) for i in range(2)), before)
+
+    def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
+        rates = np.empty(2)
+        for i, plan in enumerate(self.plans):
+            q, v, _ = plan.evaluate(t)
+            rates[i] = v + WHEEL_ANGLE_GAIN * (q - enc.wheel_angles[i])
+        if self.plans[0].done(t) and np.all(np.abs(rates) < 1e-3):
+            return Step(NO_RATES, Look(t, self.before))
+        return Step(rates, self)
+
+    def hold_until(self, ctx: Context, t: float) -> float:
+        return -math.inf  # wheel-angle feedback at every tick
+
+
+# ---------------------------------------------------------------- the probe: samples at the terminus
+
+
+class ProbeReach:
+    """Once, near the goal: the arm moves to just beside the estimated θ3* (pure CSM: samples near the
+    terminus get the weight)."""
+
+    label, needs_target = "probe", False
+
+    def __init__(self, last: float) -> None:
+        self.last = last  # rad: where the slow pass will end
+
+    @classmethod
+    def start(cls, ctx: Context, t: float, b: np.ndarray) -> ProbeReach:
+        goal = ctx.est.solve_joint(b)
+        ctx.theta3_goal = goal
+        side = 1.0 if goal >= 0.0 else -1.0  # approach from the side away from θ3 = 0 (the tip's farthest reach)
+        lo, hi = ctx.belief.arm.limits
+        first, last = (min(max(goal + side * math.radians(d), lo), hi) for d in ctx.cfg.probe_deg)
+        ctx.arm_plan = ctx.arm_plan.replan(t, first, 0.3, ctx.cfg.arm_rate)
+        return cls(last)
+
+    def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
+        if not ctx.arm_plan.done(t):
+            return Step(NO_RATES, self)
+        # A slow pass toward the terminus: ~1 frame per 0.15° of θ3.
+        q = ctx.arm_plan.goal
+        T = max(1.0, abs(self.last - q) / math.radians(4.5))
+        ctx.arm_plan = Quintic.between(t, T, q, 0.0, 0.0, self.last)
+        return Step(NO_RATES, ProbeSweep())
+
+    def hold_until(self, ctx: Context, t: float) -> float:
+        return _plan_end(ctx) if not ctx.arm_plan.done(t) else -math.inf
+
+
+class ProbeSweep:
+    """The slow pass; when its last sample is in, the focal lengths are re-calibrated and the arm retracts
+    (it would hide B and sits millimetres from the surface) before the last base steps."""
+
+    label, needs_target = "probe", False
+
+    def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
+        if _last_taken(samples) < _plan_end(ctx):
+            return Step(NO_RATES, self)
+        ctx.probed = True
+        ctx.est.calibrate_focal(ctx.theta3_goal)
+        ctx.arm_plan = ctx.arm_plan.replan(t, ctx.rest, 0.3, ctx.cfg.arm_rate)
+        ctx.stop.reset()  # the models changed: the looks before the probe are not comparable
+        return ProbeRetract().update(ctx, t, enc, ())
+
+    def hold_until(self, ctx: Context, t: float) -> float:
+        return _plan_end(ctx) if not ctx.arm_plan.done(t) else math.inf
+
+
+class ProbeRetract:
+    """The arm returns to rest; then the looks resume."""
+
+    label, needs_target = "probe", False
+
+    def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
+        if not ctx.arm_plan.done(t):
+            return Step(NO_RATES, self)
+        ctx.missing = 0  # frames hidden by the probing arm do not count
+        return Step(NO_RATES, Look(t))
+
+    def hold_until(self, ctx: Context, t: float) -> float:
+        return _plan_end(ctx) if not ctx.arm_plan.done(t) else -math.inf
+
+
+# ---------------------------------------------------------------- engagement: pure CSM for the arm
+
+
+class Engage:
+    """θ3* from camera-space coincidence in both cameras, a quintic toward it, re-estimation of C with each
+    new sample (weighted toward θ3*), re-solve, and a smooth upgrade of the plan; engaged when the arm has
+    arrived and the goal stopped moving."""
+
+    label, needs_target = "engage", False
+
+    def __init__(self) -> None:
+        self.goal_change = math.inf
+
+    @classmethod
+    def start(cls, ctx: Context, t: float) -> Engage:
+        assert ctx.b_avg is not None
+        ctx.theta3_goal = ctx.est.solve_joint(ctx.b_avg)
+        ctx.refit()
+        ctx.theta3_goal = ctx.est.solve_joint(ctx.b_avg)
+        ctx.arm_plan = ctx.arm_plan.replan(t, ctx.theta3_goal, 0.5, ctx.cfg.arm_rate)
+        return cls()
+
+    def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
+        assert ctx.b_avg is not None and ctx.theta3_goal is not None
+        if samples:
+            ctx.refit()
+            goal = ctx.est.solve_joint(ctx.b_avg)
+            self.goal_change = abs(goal - ctx.theta3_goal)
+            ctx.theta3_goal = goal
+            ctx.arm_plan = ctx.arm_plan.replan(t, goal, 0.0, ctx.cfg.arm_rate)
+        tol = math.radians(ctx.cfg.engage_tolerance_deg)
+        if ctx.arm_plan.done(t) and abs(enc.theta3 - ctx.theta3_goal) < tol and self.goal_change < tol:
+            return Step(NO_RATES, self, "engaged")
+        return Step(NO_RATES, self)
+
+    def hold_until(self, ctx: Context, t: float) -> float:
+        return _plan_end(ctx) if not ctx.arm_plan.done(t) else -math.inf

@@ -1,0 +1,109 @@
+"""When the base stops: on evidence from its own frames, not on a fixed pixel threshold.
+
+After each look (B's image averaged over standing frames) the maneuver knows
+its camera-space error e (px, the strategy's measure), the resolution of that
+look (``z_sigma`` times the standard error of the averaged image, measured from
+the frames' own scatter), and what the error means physically: the base
+displacement (B's displacement in K, x ≈ along the target normal at the goal,
+y ≈ across it, mm) that the strategy's correction would produce, through the
+refined image Jacobian. The base has converged when
+
+* e is below ``tolerance_px`` (small enough whatever the noise), or
+* e is below what the frames can resolve, or further steps stopped improving
+  it (the best error did not fall by ``improvement`` over ``stall_looks``
+  looks), *and* the error that remains maps to less than
+  ``stop_tolerance_mm`` (normal, tangent).
+
+When the frames resolve or the steps reach only an error larger than that
+tolerance, the base cannot converge and the run ends with status
+``unconverged`` and a message saying why; so does exhausting
+``max_fine_steps``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """One look's evidence."""
+
+    error_px: float  # the strategy's camera-space error
+    resolution_px: float  # errors below this are not distinguishable from 0 by this look's frames
+    correction_mm: np.ndarray  # (2,) |B's displacement in K| the strategy's correction would make: (x, y), mm
+
+    def remaining_mm(self, error_px: float) -> np.ndarray:
+        """(x, y) mm an error of ``error_px`` in the direction of this look's correction maps to (linear)."""
+        if self.error_px <= 0.0:
+            return np.zeros(2)
+        return self.correction_mm * (error_px / self.error_px)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What the stop rule concluded from a look."""
+
+    kind: str  # "continue", "converged" or "unconverged"
+    reason: str  # one line, for the record's message and logs
+
+
+CONTINUE = Verdict("continue", "")
+
+
+class StopRule:
+    """The base's stop criterion, with its memory of the looks since it was last reset."""
+
+    def __init__(self, tolerance_px: float, stop_tolerance_mm: tuple[float, float], z_sigma: float = 2.5,
+                 stall_looks: int = 2, improvement: float = 0.8) -> None:
+        self.tolerance_px = tolerance_px
+        self.limit_mm = np.array(stop_tolerance_mm, dtype=float)
+        self.z_sigma = z_sigma
+        self.stall_looks = stall_looks
+        self.improvement = improvement
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the history (the camera-space models changed, e.g. after the arm's probe)."""
+        self.best: Evidence | None = None
+        self.since_best = 0
+
+    def resolution(self, standard_error_px: float) -> float:
+        """The smallest error a look with this standard error of B's averaged image resolves, px."""
+        return self.z_sigma * standard_error_px
+
+    def decide(self, look: Evidence) -> Verdict:
+        """The verdict after one look (updates the history)."""
+        if self.best is None or look.error_px < self.improvement * self.best.error_px:
+            self.best, self.since_best = look, 0
+        else:
+            self.since_best += 1
+            if look.error_px < self.best.error_px:
+                self.best = look  # a small improvement: keep the better look, the stall count runs on
+        if look.error_px < self.tolerance_px:
+            return Verdict("converged", f"camera-space error {look.error_px:.4f} px < tolerance_px")
+        if look.error_px <= look.resolution_px:
+            return self._judge(look, max(look.error_px, look.resolution_px),
+                               f"error {look.error_px:.4f} px within the frames' resolution {look.resolution_px:.4f} px")
+        if self.since_best >= self.stall_looks:
+            best = self.best
+            return self._judge(best, best.error_px,
+                               f"no improvement in {self.since_best} steps (best {best.error_px:.4f} px)")
+        return CONTINUE
+
+    def _judge(self, look: Evidence, error_px: float, why: str) -> Verdict:
+        mm = look.remaining_mm(error_px)
+        shown = f"{mm[0]:.3f} / {mm[1]:.3f} mm (normal / tangent)"
+        limit = f"{self.limit_mm[0]:g} / {self.limit_mm[1]:g} mm"
+        if bool(np.all(mm <= self.limit_mm)):
+            return Verdict("converged", f"{why}; maps to {shown} <= stop_tolerance_mm {limit}")
+        return Verdict("unconverged", f"{why}, but that maps to {shown} > stop_tolerance_mm {limit}")
+
+
+def standard_error(max_std_px: float, n: int) -> float:
+    """Standard error of a mean of n frames with sample standard deviation ``max_std_px``, px. One frame
+    shows no scatter: 0, so the rule then relies on ``tolerance_px`` and the stall test (never stops early)."""
+    return max_std_px / math.sqrt(n) if n >= 2 else 0.0
