@@ -267,8 +267,11 @@ class Model:
 class Control:
     """Controller selection, rates, gains and tolerances (the maneuver of paper §3–4)."""
 
-    base: Literal["servo-trace", "servo-horizontal", "arc", "open-loop"] = fld(
-        "servo-trace", "", "base strategy: the paper's three, or 'open-loop' (a scripted drive that does not aim)"
+    base: Literal["servo-trace", "servo-horizontal", "arc", "csm", "open-loop"] = fld(
+        "servo-trace",
+        "",
+        "base strategy: the paper's three; 'csm' (pure CSM: servo-trace through a wheel radius and track learned "
+        "from the images, never the nominal ones); or 'open-loop' (a scripted drive that does not aim)",
     )
     arm: Literal["csm"] = fld("csm", "", "arm strategy: pure CSM (estimate C, solve θ3, upgrade the plan on-line)")
     rate_hz: float = fld(100.0, "Hz", "control update rate (commands are held between updates)", (1.0, 1000.0))
@@ -300,6 +303,13 @@ class Control:
         "[normal, tangent]: the base also stops when its error is below what its frames resolve or stopped "
         "improving, if that error maps (refined Jacobian) to less than this; else it ends 'unconverged'",
         (1e-3, 100.0),
+    )
+    identify_rad: Vec2 = fld(
+        (0.4, 2.0),
+        "rad",
+        "base = 'csm': [turn, forward] wheel turns of the identification moves (a turn in place toward B, then "
+        "straight on), from which r and b are first learned",
+        (0.01, 100.0),
     )
     refine: Literal["secant", "none"] = fld(
         "secant", "", "base image Jacobian: refined from what each look-then-move step did (Broyden), or nominal"

@@ -12,6 +12,7 @@ BASE_STRATEGIES = {
     "servo-trace": CSMManeuver,
     "servo-horizontal": CSMManeuver,
     "arc": CSMManeuver,
+    "csm": CSMManeuver,
     "open-loop": OpenLoopController,
 }
 

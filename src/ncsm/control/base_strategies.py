@@ -18,7 +18,6 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from ncsm.control.base_geometry import arc_to_target
-from ncsm.jit import kernel
 from ncsm.kinematics import wheel_rates
 from ncsm.smallmat import lstsq
 
@@ -51,22 +50,28 @@ class BaseStrategy(Protocol):
 
     def direction(self, view: BaseView) -> np.ndarray: ...
 
+    def projection(self, view: BaseView) -> np.ndarray:
+        """P (m, 2·n_cam): the change of the error the strategy inverts per change of B's stacked images
+        (first order, traces fixed); the strategy inverts P J. The Jacobian refinement learns in P's rows."""
+        ...
 
-@kernel
-def _normal_reduction(b_uv: np.ndarray, closest: np.ndarray, J: np.ndarray) -> np.ndarray:
-    """Δθ with n_cᵀ J_c Δθ = −δ_c in every camera c (least squares): n_c the unit vector from the closest
-    trace point to B, so δ_c = n_c·(B − closest) is the distance across the trace."""
-    n_cam = b_uv.shape[0]
-    rows = np.empty((n_cam, 2))
-    deltas = np.empty(n_cam)
-    for c in range(n_cam):
-        e0, e1 = b_uv[c, 0] - closest[c, 0], b_uv[c, 1] - closest[c, 1]
-        h = max(math.hypot(e0, e1), 1e-12)
-        n0, n1 = e0 / h, e1 / h
-        rows[c, 0] = n0 * J[2 * c, 0] + n1 * J[2 * c + 1, 0]
-        rows[c, 1] = n0 * J[2 * c, 1] + n1 * J[2 * c + 1, 1]
-        deltas[c] = n0 * e0 + n1 * e1
-    return -lstsq(rows, deltas)
+
+def _stack_projection(blocks: list[np.ndarray]) -> np.ndarray:
+    """Per-camera row blocks (k_c, 2) into one block-diagonal P (Σk_c, 2·n_cam)."""
+    P = np.zeros((sum(len(b) for b in blocks), 2 * len(blocks)))
+    row = 0
+    for c, block in enumerate(blocks):
+        P[row:row + len(block), 2 * c:2 * c + 2] = block
+        row += len(block)
+    return P
+
+
+def trace_normals(view: BaseView) -> np.ndarray:
+    """P (n_cam, 2·n_cam) of the trace normals: n_c the unit vector from the closest trace point to B, so
+    n_c·(B − closest) = |δ_c|, the distance across the trace."""
+    e = view.b_uv - view.closest
+    h = np.maximum(np.hypot(e[:, 0], e[:, 1]), 1e-12)
+    return _stack_projection([(e[c] / h[c])[None, :] for c in range(len(e))])
 
 
 class ServoTrace:
@@ -91,10 +96,12 @@ class ServoTrace:
     def error_px(self, view: BaseView) -> float:
         return max(abs(d) for d in view.delta.tolist())
 
+    def projection(self, view: BaseView) -> np.ndarray:
+        return trace_normals(view) if self.reduction == "normal" else np.eye(view.b_uv.size)
+
     def direction(self, view: BaseView) -> np.ndarray:
-        if self.reduction == "normal":
-            return _normal_reduction(view.b_uv, view.closest, view.J)
-        return -np.linalg.pinv(view.J) @ (view.b_uv - view.closest).ravel()
+        P = self.projection(view)
+        return -lstsq(P @ view.J, P @ (view.b_uv - view.closest).ravel())
 
 
 class ServoHorizontal:
@@ -109,27 +116,30 @@ class ServoHorizontal:
     name = "servo-horizontal"
     uses_rows = True
 
-    def _errors(self, view: BaseView) -> tuple[np.ndarray, np.ndarray]:
-        """Rows of J and their errors (px): the u row where the trace spans B's row, both rows elsewhere."""
-        J = view.J.reshape(-1, 2, 2)
-        rows, errors = [], []
-        for c in range(len(view.b_uv)):
-            if np.isfinite(view.row_point[c, 0]):
-                rows.append(J[c, :1])
-                errors.append([view.b_uv[c, 0] - view.row_point[c, 0]])
-            else:
-                rows.append(J[c])
-                errors.append(view.b_uv[c] - view.closest[c])
-        return np.concatenate(rows), np.concatenate(errors)
+    def _reference(self, view: BaseView) -> np.ndarray:
+        """(n_cam, 2) the trace point each camera's error is measured from: on B's row, else the closest."""
+        spans = np.isfinite(view.row_point[:, :1])
+        return np.where(spans, view.row_point, view.closest)
 
     def error_px(self, view: BaseView) -> float:
         e = view.b_uv - view.closest
         horizontal = np.isfinite(view.row_point[:, 0])
         return float(np.max(np.where(horizontal, np.abs(view.b_uv[:, 0] - view.row_point[:, 0]), np.hypot(e[:, 0], e[:, 1]))))
 
+    def projection(self, view: BaseView) -> np.ndarray:
+        u_row, both = np.array([[1.0, 0.0]]), np.eye(2)
+        return _stack_projection([u_row if np.isfinite(p[0]) else both for p in view.row_point])
+
     def direction(self, view: BaseView) -> np.ndarray:
-        rows, errors = self._errors(view)
-        return -lstsq(rows, errors)
+        P = self.projection(view)
+        return -lstsq(P @ view.J, P @ (view.b_uv - self._reference(view)).ravel())
+
+
+class PureCSM(ServoTrace):
+    """Pure CSM for the base (the paper's future work): servo-trace's law, but through a motion model the
+    maneuver learns from the images (``ncsm.control.motion.EstimatedMotion``), never the nominal r and b."""
+
+    name = "csm"
 
 
 class CircularArc:
@@ -142,6 +152,9 @@ class CircularArc:
 
     def error_px(self, view: BaseView) -> float:
         return max(abs(d) for d in view.delta.tolist())
+
+    def projection(self, view: BaseView) -> np.ndarray:
+        return trace_normals(view)  # its error is δ; its direction does not use J
 
     def direction(self, view: BaseView) -> np.ndarray:
         arc = arc_to_target(view.p_KB, view.reach)
@@ -156,6 +169,8 @@ def make_strategy(name: str, reduction: str = "normal") -> BaseStrategy:
         return ServoHorizontal()
     if name == "arc":
         return CircularArc()
+    if name == "csm":
+        return PureCSM(reduction)
     raise ValueError(f"unknown base strategy {name!r}")
 
 

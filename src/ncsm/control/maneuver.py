@@ -6,6 +6,10 @@ base moves on it, and turns each phase's answer into a ``Command``.
 
 1. sweep: the cart stands while the arm sweeps its range (the "sufficiently
    rich" pre-planned motion) so each camera's C can be estimated.
+   identify (pure CSM for the base, ``base = "csm"``, only): a turn in place
+   and a straight move, each between two looks, from which the base's motion
+   model (r, b) is learned (``ncsm.control.motion``); it keeps learning from
+   every look-then-move step.
 2. approach: the arm is held out of the way; the base strategy drives the cart
    continuously, θ̇ = gain·Δθ (saturated), on latency-compensated images of B.
 3. look (settle) / move (step): below ``fine_px`` the cart stands, averages
@@ -33,6 +37,7 @@ from ncsm.belief import Belief
 from ncsm.control.base_strategies import make_strategy
 from ncsm.control.camera_models import CameraSpaceEstimator
 from ncsm.control.interface import Command
+from ncsm.control.motion import EstimatedMotion, NominalMotion
 from ncsm.control.phases import SWEEP_MARGIN, Context, Phase, SweepOut
 from ncsm.control.refinement import SecantJacobian
 from ncsm.control.stopping import StopRule
@@ -56,6 +61,7 @@ class CSMManeuver:
             rest=rest,
             sweep_low=sweep_low,
             arm_plan=Quintic.between(0.0, 0.5 * cfg.sweep_s, rest, 0.0, 0.0, sweep_low),
+            motion=EstimatedMotion() if cfg.base == "csm" else NominalMotion(belief.wheel_radius, belief.track),
             refinement=SecantJacobian() if cfg.refine == "secant" else None,
             stop=StopRule(cfg.tolerance_px, cfg.stop_tolerance_mm),
         )
@@ -99,4 +105,5 @@ class CSMManeuver:
             "focal_px": list(ctx.est.focal_px),
             "jacobian_updates": 0 if refinement is None else refinement.updates,
             "jacobian_correction": 0.0 if refinement is None else refinement.correction,
+            "motion_model_m": [ctx.motion.r, ctx.motion.b],  # [wheel radius, track] the base used at the end
         }

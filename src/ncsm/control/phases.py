@@ -7,18 +7,18 @@ command, the phase that follows (itself while it lasts) and, when the maneuver
 ends, its status and message. ``hold_until`` says until when the phase's
 command stays valid without a new sample (``Command.hold_until``).
 
-    SweepOut → SweepBack → Approach → Look ⇄ Move
+    SweepOut → SweepBack → [IdentifyLook ⇄ Move: pure CSM only] → Approach → Look ⇄ Move
                                         ↓ (once)
                            ProbeReach → ProbeSweep → ProbeRetract → Look ⇄ Move → Engage
 
-Labels (``Command.phase``, records, plots): sweep, approach, settle (a look),
-step (a move), probe, engage.
+Labels (``Command.phase``, records, plots): sweep, identify, approach, settle
+(a look), step (a move), probe, engage.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
 
@@ -28,6 +28,7 @@ from ncsm.belief import Belief
 from ncsm.control.base_geometry import image_jacobian, moved_image, target_point_rates
 from ncsm.control.base_strategies import BaseStrategy, BaseView, saturate
 from ncsm.control.camera_models import CameraSpaceEstimator
+from ncsm.control.motion import EstimatedMotion, MotionModel
 from ncsm.control.refinement import SecantJacobian, SecantStep, combined_noise
 from ncsm.control.stopping import Evidence, StopRule, standard_error
 from ncsm.scenario import Control
@@ -87,6 +88,7 @@ class Context:
     rest: float  # rad: the arm "out of the way" (raised)
     sweep_low: float  # rad: the sweep's far end, off the hard stop
     arm_plan: Quintic
+    motion: MotionModel  # the wheel radius and track as believed: nominal, or learned (pure CSM)
     refinement: SecantJacobian | None
     stop: StopRule
     latest: VisualSample | None = None  # the last sample that saw B in every camera
@@ -96,6 +98,7 @@ class Context:
     b_avg: np.ndarray | None = None  # the last look's averaged image of B (n_cam, 2), px
     last_error: float | None = None  # the last look's error, px
     steps: int = 0  # look-then-move steps taken
+    step_scale: float = 1.0  # fraction of the strategy's Δθ a move executes (halved after a step overshot)
     probed: bool = False  # the terminal probe has been done (drives when the stop rule may engage)
     log: dict[str, list] = field(default_factory=lambda: {"t": [], "error_px": [], "delta": [], "phase": []})
 
@@ -103,17 +106,18 @@ class Context:
     def cfg(self) -> Control:
         return self.belief.control
 
-    def nominal_jacobian(self, p_KB: np.ndarray) -> np.ndarray:
-        return image_jacobian(self.cams, p_KB, self.belief.wheel_radius, self.belief.track)
+    def model_jacobian(self, p_KB: np.ndarray) -> np.ndarray:
+        """J at B's position p_KB (K, m) from the nominal cameras and the motion model, before refinement."""
+        return image_jacobian(self.cams, p_KB, self.motion.r, self.motion.b)
 
     def view(self, b_uv: np.ndarray) -> BaseView:
         """What the strategy sees for B's image ``b_uv`` (n_cam, 2): traces from C, the refined J."""
         p_KB, closest, delta, theta, row = self.est.perceive(b_uv, self.strategy.uses_rows)
-        J = self.nominal_jacobian(p_KB)
+        J = self.model_jacobian(p_KB)
         if self.refinement is not None:
             J = self.refinement.jacobian(J, p_KB)
-        b = self.belief
-        return BaseView(b_uv, closest, delta, theta, row, J, p_KB, self.est.reach(p_KB), b.wheel_radius, b.track)
+        m = self.motion
+        return BaseView(b_uv, closest, delta, theta, row, J, p_KB, self.est.reach(p_KB), m.r, m.b)
 
     def record(self, t: float, label: str, view: BaseView, error_px: float) -> None:
         self.log["t"].append(t)
@@ -133,13 +137,13 @@ class Context:
         d1, d2 = (enc.wheel_angles - sample.encoders.wheel_angles).tolist()
         if self.p_KB is None or (d1 == 0.0 and d2 == 0.0):
             return sample.target_uv
-        b = self.belief
-        return moved_image(self.cams, sample.target_uv, self.p_KB, d1, d2, b.wheel_radius, b.track)
+        m = self.motion
+        return moved_image(self.cams, sample.target_uv, self.p_KB, d1, d2, m.r, m.b)
 
     def correction_mm(self, view: BaseView, d_theta: np.ndarray) -> np.ndarray:
         """|B's displacement in K| (x, y), mm, that the wheel turns d_theta (rad) would make (first order)."""
-        b = self.belief
-        return 1e3 * np.abs(target_point_rates(view.p_KB, b.wheel_radius, b.track)[:2] @ d_theta)
+        m = self.motion
+        return 1e3 * np.abs(target_point_rates(view.p_KB, m.r, m.b)[:2] @ d_theta)
 
 
 class Step(NamedTuple):
@@ -212,6 +216,8 @@ class SweepBack:
         ctx.p_KB = est.locate(b)
         ctx.refit()
         ctx.p_KB = est.locate(b)
+        if isinstance(ctx.motion, EstimatedMotion):
+            return Step(NO_RATES, IdentifyLook(t, identification_moves(ctx)))
         return Step(NO_RATES, Approach())
 
     def hold_until(self, ctx: Context, t: float) -> float:
@@ -245,9 +251,9 @@ class Approach:
         ctx.record(t, self.label, view, error)
         if error < ctx.cfg.fine_px:
             return Step(NO_RATES, Look(t))
-        b = ctx.belief
-        self.rates = saturate(ctx.cfg.gain * ctx.strategy.direction(view), b.wheel_radius, b.track,
-                              ctx.cfg.speed, ctx.cfg.yaw_rate)
+        m = ctx.motion
+        self.rates = saturate(ctx.cfg.gain * ctx.strategy.direction(view), m.r, m.b, ctx.cfg.speed,
+                              ctx.cfg.yaw_rate)
         return Step(self.rates, self)
 
     def hold_until(self, ctx: Context, t: float) -> float:
@@ -264,6 +270,7 @@ class Before:
     b_uv: np.ndarray  # (n_cam, 2) averaged image of B, px
     standard_error: float  # px
     p_KB: np.ndarray  # B's estimated position in K, m
+    P: np.ndarray  # the strategy's projection of image changes (``BaseStrategy.projection``)
     wheel_angles: np.ndarray  # (2,) encoders at the start of the move, rad
     error_px: float
 
@@ -311,6 +318,8 @@ class Look:
                 return Step(NO_RATES, self)
         ctx.b_avg = b
         ctx.p_KB = view.p_KB
+        if self.before is not None:
+            ctx.motion.add(enc.wheel_angles - self.before.wheel_angles, self.before.p_KB, view.p_KB)
         if self._learn(ctx, b, se, enc):
             view = ctx.view(b)  # the refined J changed: the strategy's correction with it
         ctx.record(t, self.label, view, error)
@@ -328,7 +337,11 @@ class Look:
             return Step(NO_RATES, self, "unconverged",
                         f"{cfg.max_fine_steps} look-then-move steps (max_fine_steps) left {error:.4f} px")
         ctx.steps += 1
-        move = Move.start(ctx, t, enc, d_theta, Before(b, se, view.p_KB, enc.wheel_angles.copy(), error))
+        # A step that made the error worse overshot: halve the next one (back to full steps as they improve).
+        worse = self.before is not None and error > self.before.error_px
+        ctx.step_scale = max(0.25, 0.5 * ctx.step_scale) if worse else min(1.0, 2.0 * ctx.step_scale)
+        before = Before(b, se, view.p_KB, ctx.strategy.projection(view), enc.wheel_angles.copy(), error)
+        move = Move.start(ctx, t, enc, ctx.step_scale * d_theta, lambda t_end: Look(t_end, before))
         return move.update(ctx, t, enc, samples)
 
     def _learn(self, ctx: Context, b: np.ndarray, se: float, enc: Encoders) -> bool:
@@ -338,29 +351,33 @@ class Look:
             return False
         step = SecantStep(s=enc.wheel_angles - before.wheel_angles, y=(b - before.b_uv).ravel(),
                           noise_px=combined_noise(before.standard_error, se))
-        return ctx.refinement.update(ctx.nominal_jacobian(before.p_KB), before.p_KB, step)
+        return ctx.refinement.update(ctx.model_jacobian(before.p_KB), before.p_KB, step, before.P)
 
     def hold_until(self, ctx: Context, t: float) -> float:
         return math.inf
 
 
 class Move:
-    """One look-then-move step: the strategy's Δθ as a rest-to-rest quintic per wheel, tracked with
-    wheel-angle feedback from the encoders at every control tick."""
+    """A base move by wheel-angle increments Δθ: a rest-to-rest quintic per wheel, tracked with wheel-angle
+    feedback from the encoders at every control tick; at rest, ``then(t)`` is the next phase."""
 
-    label, needs_target = "step", True
+    needs_target = True
 
-    def __init__(self, plans: tuple[Quintic, Quintic], before: Before) -> None:
+    def __init__(self, plans: tuple[Quintic, Quintic], then: Callable[[float], Phase], label: str = "step") -> None:
         self.plans = plans
-        self.before = before
+        self.then = then
+        self.label = label
 
     @classmethod
-    def start(cls, ctx: Context, t: float, enc: Encoders, d_theta: np.ndarray, before: Before) -> Move:
-        # Duration from the speed limits (a quintic's peak rate is 1.875·Δθ/T).
-        v_max = ctx.cfg.speed / ctx.belief.wheel_radius
-        T = max(0.4, 1.875 * float(np.max(np.abs(d_theta))) / (0.25 * v_max))
+    def start(cls, ctx: Context, t: float, enc: Encoders, d_theta: np.ndarray, then: Callable[[float], Phase],
+              T: float | None = None, label: str = "step") -> Move:
+        """The move Δθ (rad) from the encoders now; duration T (s), by default from the speed limit (a
+        quintic's peak rate is 1.875·Δθ/T) through the motion model's wheel radius."""
+        if T is None:
+            v_max = ctx.cfg.speed / ctx.motion.r
+            T = max(0.4, 1.875 * float(np.max(np.abs(d_theta))) / (0.25 * v_max))
         th = enc.wheel_angles
-        return cls(tuple(Quintic.between(t, T, th[i], 0.0, 0.0, th[i] + d_theta[i]) for i in range(2)), before)
+        return cls(tuple(Quintic.between(t, T, th[i], 0.0, 0.0, th[i] + d_theta[i]) for i in range(2)), then, label)
 
     def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
         rates = np.empty(2)
@@ -368,11 +385,63 @@ class Move:
             q, v, _ = plan.evaluate(t)
             rates[i] = v + WHEEL_ANGLE_GAIN * (q - enc.wheel_angles[i])
         if self.plans[0].done(t) and np.all(np.abs(rates) < 1e-3):
-            return Step(NO_RATES, Look(t, self.before))
+            return Step(NO_RATES, self.then(t))
         return Step(rates, self)
 
     def hold_until(self, ctx: Context, t: float) -> float:
         return -math.inf  # wheel-angle feedback at every tick
+
+
+# ---------------------------------------------------------------- pure CSM for the base: identification
+
+IDENTIFY_MOVE_S = 1.5  # s per identification move (the wheel radius is not known yet to derive it)
+
+
+def identification_moves(ctx: Context) -> list[np.ndarray]:
+    """The moves (wheel turns, rad) that excite both motion parameters: a turn in place toward B (it keeps B
+    in view), then a straight move toward it."""
+    turn, forward = ctx.cfg.identify_rad
+    side = 1.0 if ctx.p_KB is None or ctx.p_KB[1] >= 0.0 else -1.0  # B on the left (y > 0): turn left
+    return [np.array([-side * turn, side * turn]), np.array([forward, forward])]
+
+
+class IdentifyLook:
+    """Pure CSM for the base: the cart stands, B's image is averaged and located; what the last move did to
+    B's position teaches the motion model; then the next identification move, or the approach."""
+
+    label, needs_target = "identify", True
+
+    def __init__(self, t: float, moves: list[np.ndarray], wheel_angles: np.ndarray | None = None,
+                 p_before: np.ndarray | None = None) -> None:
+        self.t0 = t
+        self.moves = moves
+        self.wheel_angles = wheel_angles  # encoders at the start of the last move
+        self.p_before = p_before  # B's position in K before it
+        self.frames = FrameAverage()
+
+    def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
+        for s in samples:
+            if s.t_taken >= self.t0 + SETTLE_S and s.sees_target:
+                self.frames.add(s.target_uv)
+        if self.frames.n < ctx.cfg.average_frames:
+            return Step(NO_RATES, self)
+        p = ctx.est.locate(self.frames.mean)
+        ctx.p_KB = p
+        if self.p_before is not None:
+            assert self.wheel_angles is not None
+            ctx.motion.add(enc.wheel_angles - self.wheel_angles, self.p_before, p)
+        if not self.moves:
+            if not ctx.motion.known:
+                return Step(NO_RATES, self, "aborted", f"identification moves left r, b undetermined at t = {t:.2f} s")
+            return Step(NO_RATES, Approach())
+        first, rest = self.moves[0], self.moves[1:]
+        start = enc.wheel_angles.copy()
+        move = Move.start(ctx, t, enc, first, lambda t_end: IdentifyLook(t_end, rest, start, p), T=IDENTIFY_MOVE_S,
+                          label=self.label)
+        return move.update(ctx, t, enc, samples)
+
+    def hold_until(self, ctx: Context, t: float) -> float:
+        return math.inf
 
 
 # ---------------------------------------------------------------- the probe: samples at the terminus

@@ -2,24 +2,35 @@
 
 The 4×2 image Jacobian J of B's images with respect to the wheel angles is
 built from the nominal ("prior calibration") cameras, wheel radius and track
-(``image_jacobian``). Each look-then-move step then measures what the base
+(``image_jacobian``). A strategy inverts only part of it, P J: P (m × 4)
+projects a change of B's stacked images onto the error the strategy drives
+to zero (the trace normals for servo-trace, the u rows for servo-horizontal;
+``BaseStrategy.projection``). Each look-then-move step measures what the base
 motion actually did: the wheel turns s (encoders, rad) and the change y of
-B's averaged images between the looks before and after it (px, stacked
-(u, v) per camera). The secant condition J s = y fixes J along s; Broyden's
-("good") rank-one update is the smallest change of J that satisfies it:
+B's averaged images between the looks before and after it (px). The secant
+condition P J s = P y fixes P J along s; Broyden's ("good") rank-one update is
+the smallest change that satisfies it, applied in P's rows only (P's rows
+are orthonormal, so Pᵀ puts the residual back in image space):
 
-    E ← E + (y − (J_nom + E) s) sᵀ / (sᵀ s),     J = J_nom(p_KB) + E.
+    E ← E + Pᵀ (P y − P (J_nom + E) s) sᵀ / (sᵀ s),     J = J_nom(p_KB) + E.
 
-The correction E is additive on the nominal J of the current position, so the
-nominal model's dependence on where B is carries on between updates; a step
-that moved B far from where E was learned resets it. Safeguards, because
-y is measured through noisy frame averages and a step may be small:
-- a step is used only if the image motion it predicts is well above the noise
-  of y (``min_snr`` times the combined standard error of the two looks);
+Only P's rows: the part of y along the traces is large and well measured but
+says nothing about the part the strategy inverts, which near the goal is a
+small, noisy fraction of it. The correction E is additive on the nominal J of
+the current position, so the nominal model's dependence on where B is carries
+on between updates; a step that moved B far from where E was learned resets
+it. Safeguards, because y is measured through noisy frame averages and a step
+may be small:
+- a step is used only if the change of the strategy's error it predicts is
+  far above the noise of that change (``min_snr`` = 20 times the combined
+  standard error of the two looks): in practice the first look-then-move
+  steps, from ``fine_px`` down. The last, noise-sized steps would teach ±25 %
+  per update (measured), enough to turn a good step into an overshoot;
+  they use what the large ones learned;
 - the correction is bounded (‖E‖ ≤ ``max_correction``·‖J_nom‖, Frobenius),
   so one bad measurement cannot take J anywhere;
-- an update that would make J's columns nearly parallel (condition number
-  above ``max_condition_growth`` times the nominal's) is refused.
+- an update that would make P J nearly singular (condition number above
+  ``max_condition_growth`` times the nominal's) is refused.
 """
 
 from __future__ import annotations
@@ -42,7 +53,7 @@ class SecantStep:
 class SecantJacobian:
     """The refined image Jacobian: nominal J plus a Broyden correction learned from the base's own steps."""
 
-    def __init__(self, min_snr: float = 8.0, max_correction: float = 0.5, max_condition_growth: float = 10.0,
+    def __init__(self, min_snr: float = 20.0, max_correction: float = 0.5, max_condition_growth: float = 10.0,
                  reset_distance_m: float = 0.10) -> None:
         self.min_snr = min_snr
         self.max_correction = max_correction
@@ -63,22 +74,22 @@ class SecantJacobian:
             return J_nom
         return J_nom + self.E
 
-    def update(self, J_nom: np.ndarray, p_KB: np.ndarray, step: SecantStep) -> bool:
-        """Fold one step into the correction (J_nom and p_KB: the nominal J and B's position where the step
-        started). Returns whether the step was used."""
+    def update(self, J_nom: np.ndarray, p_KB: np.ndarray, step: SecantStep, P: np.ndarray) -> bool:
+        """Fold one step into the correction (J_nom, p_KB and P: the nominal J, B's position and the strategy's
+        projection where the step started). Returns whether the step was used."""
         J = self.jacobian(J_nom, p_KB)
-        s, y = step.s, step.y
+        s = step.s
         ss = float(s @ s)
-        predicted = J @ s
+        predicted = P @ (J @ s)
         if ss == 0.0 or float(np.max(np.abs(predicted))) < self.min_snr * step.noise_px:
             self.refused += 1  # the step's signal would be mostly noise
             return False
-        E = (J - J_nom) + np.outer(y - predicted, s) / ss
+        E = (J - J_nom) + np.outer(P.T @ (P @ step.y - predicted), s) / ss
         bound = self.max_correction * float(np.linalg.norm(J_nom))
         size = float(np.linalg.norm(E))
         if size > bound:
             E *= bound / size
-        if np.linalg.cond(J_nom + E) > self.max_condition_growth * np.linalg.cond(J_nom):
+        if np.linalg.cond(P @ (J_nom + E)) > self.max_condition_growth * np.linalg.cond(P @ J_nom):
             self.refused += 1
             return False
         self.E, self._where = E, np.array(p_KB, dtype=float)

@@ -11,7 +11,7 @@ refined image Jacobian. The base has converged when
 * e is below ``tolerance_px`` (small enough whatever the noise), or
 * e is below what the frames can resolve, or further steps stopped improving
   it (the best error did not fall by ``improvement`` over ``stall_looks``
-  looks), *and* the error that remains maps to less than
+  looks), *and* the error that remains now maps to less than
   ``stop_tolerance_mm`` (normal, tangent).
 
 When the frames resolve or the steps reach only an error larger than that
@@ -89,9 +89,9 @@ class StopRule:
             return self._judge(look, max(look.error_px, look.resolution_px),
                                f"error {look.error_px:.4f} px within the frames' resolution {look.resolution_px:.4f} px")
         if self.since_best >= self.stall_looks:
-            best = self.best
-            return self._judge(best, best.error_px,
-                               f"no improvement in {self.since_best} steps (best {best.error_px:.4f} px)")
+            # Judged where the cart is now, not at the best look: a stall may have left it worse off.
+            return self._judge(look, look.error_px, f"no improvement in {self.since_best} steps (best "
+                               f"{self.best.error_px:.4f} px, now {look.error_px:.4f} px)")
         return CONTINUE
 
     def _judge(self, look: Evidence, error_px: float, why: str) -> Verdict:

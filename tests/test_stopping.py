@@ -1,0 +1,87 @@
+"""The base's stop rule (control/stopping.py): stop on evidence, with a physical tolerance."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ncsm.control.stopping import Evidence, StopRule, standard_error
+
+LIMIT_MM = (1.0, 0.25)
+MM_PER_PX = np.array([5.0, 0.5])  # (normal, tangent) mm per px of error: the default platform's order
+
+
+def _look(error_px: float, se_px: float, rule: StopRule) -> Evidence:
+    return Evidence(error_px, rule.resolution(se_px), MM_PER_PX * error_px)
+
+
+def test_below_tolerance_px_converges_whatever_the_noise():
+    rule = StopRule(0.03, LIMIT_MM)
+    assert rule.decide(_look(0.02, 1.0, rule)).kind == "converged"
+
+
+def test_an_error_the_frames_cannot_resolve_converges_if_it_is_physically_small():
+    """0.05 px with a standard error of 0.03 px (resolution 2.5σ = 0.075 px) → 0.375 mm normal: converged;
+    the same with σ = 0.1 px (resolution 0.25 px → 1.25 mm normal > 1 mm): unconverged, and says why."""
+    rule = StopRule(0.03, LIMIT_MM)
+    assert rule.decide(_look(0.05, 0.03, rule)).kind == "converged"
+    rule = StopRule(0.03, LIMIT_MM)
+    v = rule.decide(_look(0.05, 0.1, rule))
+    assert v.kind == "unconverged"
+    assert "resolution" in v.reason and "stop_tolerance_mm" in v.reason
+
+
+def test_a_resolvable_error_continues_then_a_stall_ends_the_steps():
+    """Resolvable errors that stop falling by 20 % end after stall_looks looks, judged at the best look."""
+    rule = StopRule(0.03, LIMIT_MM, stall_looks=2)
+    assert rule.decide(_look(1.0, 0.01, rule)).kind == "continue"
+    assert rule.decide(_look(0.1, 0.01, rule)).kind == "continue"  # improved: the stall count restarts
+    assert rule.decide(_look(0.12, 0.01, rule)).kind == "continue"
+    v = rule.decide(_look(0.11, 0.01, rule))
+    assert v.kind == "converged" and "no improvement in 2 steps (best 0.1000 px, now 0.1100 px)" in v.reason
+    rule = StopRule(0.03, LIMIT_MM, stall_looks=2)
+    for e in (1.0, 0.3, 0.29, 0.31):  # now 0.31 px → 1.55 mm normal
+        v = rule.decide(_look(e, 0.01, rule))
+    assert v.kind == "unconverged"
+    rule = StopRule(0.03, LIMIT_MM, stall_looks=2)
+    for e in (1.0, 0.1, 0.15, 0.25):  # best 0.1 px would pass, but the cart is now at 0.25 px (1.25 mm)
+        v = rule.decide(_look(e, 0.01, rule))
+    assert v.kind == "unconverged"
+
+
+def test_reset_forgets_the_history():
+    rule = StopRule(0.03, LIMIT_MM, stall_looks=1)
+    rule.decide(_look(0.1, 0.01, rule))
+    rule.reset()
+    assert rule.decide(_look(0.12, 0.01, rule)).kind == "continue"  # no best to compare with any more
+
+
+@pytest.mark.parametrize("sigma_px", [0.05, 0.2, 0.3])
+def test_noisy_look_then_move_stops_near_the_truth_and_never_runs_on(sigma_px):
+    """Synthetic look-then-move in one camera-space coordinate: each look averages n = 90 frames of noise σ,
+    each step removes the measured error exactly. Over 2000 seeded runs from a 0.5 px start the rule stops
+    within 6 looks every time, and the true error left is within 4 standard errors (2.5σ resolution plus
+    the noise of the look it trusted)."""
+    rng = np.random.default_rng(11)
+    n = 90
+    se = standard_error(sigma_px, n)
+    looks, left = [], []
+    rule = StopRule(0.03, (100.0, 100.0))
+    for _ in range(2000):
+        rule.reset()
+        true, k, v = 0.5, 0, None
+        while k < 50 and (v is None or v.kind == "continue"):
+            k += 1
+            measured = true + rng.normal(0.0, se)
+            v = rule.decide(Evidence(abs(measured), rule.resolution(se), np.full(2, abs(measured))))
+            if v.kind == "continue":
+                true -= measured
+        looks.append(k)
+        left.append(abs(true))
+    assert max(looks) <= 6
+    assert max(left) <= 4.0 * se + 0.03
+
+
+def test_standard_error_of_one_frame_claims_no_resolution():
+    assert standard_error(0.3, 1) == 0.0
+    assert standard_error(0.3, 9) == pytest.approx(0.1)
