@@ -14,6 +14,8 @@ REFERENCE = ROOT / "docs" / "scenario.md"
 
 
 def _toml_value(v: object) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
     if isinstance(v, str):
         return f'"{v}"'
     if isinstance(v, list):

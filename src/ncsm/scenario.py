@@ -8,9 +8,17 @@ default scenario. Truth lives here (``platform``, ``motors``, ``arm``,
 ``cameras``, ``target``); what the controller believes is built from it and
 ``[model]`` by ``ncsm.belief.make_belief`` and never shares an object with it.
 
-Ranges: in a sweep, the fields marked *sweepable* may be ``[lo, hi]``. The
-loaded scenario then holds the range midpoint in the field and the range in
-``Scenario.ranges``; ``draw_trial`` replaces each by a uniform draw.
+Ranges: in a sweep, wherever a field's type holds a number (a scalar field, or one
+component of a vector field) the file may write ``[lo, hi]`` instead (all but the
+few fields marked *not sweepable*). The type says where a number goes, so
+``position = [-0.35, 0.25, 0.9]`` is a fixed vector and
+``position = [[-0.45, -0.20], 0.25, 0.9]`` ranges its x. The loaded template holds
+each range's midpoint in its place and the range in ``Scenario.ranges`` as
+(path, lo, hi), path naming the number (``camera[0].position[0]``), in the
+order the file declares them: the draw order. ``draw_trial`` replaces each by a
+uniform draw (integers: uniform over lo … hi), mirrors camera[0]'s draws onto
+camera[1] when ``[sweep] symmetric_cameras`` (``mirrored``), and puts a drawn
+latency on the ``run.dt`` grid.
 """
 
 from __future__ import annotations
@@ -20,6 +28,7 @@ import dataclasses
 import functools
 import inspect
 import math
+import re
 import tomllib
 import types
 import typing
@@ -45,14 +54,15 @@ MAX_CAMERAS = 8
 
 
 def fld(
-    default: Any, unit: str, doc: str, bounds: Bounds | None = None, *, check: str | None = None, sweepable: bool = False
+    default: Any, unit: str, doc: str, bounds: Bounds | None = None, *, check: str | None = None, sweepable: bool = True
 ) -> Any:
     """A dataclass field with the metadata the loader, validator and docs read.
 
     bounds: the closed range [lo, hi] of a number, or of every element of an array (elements of
     elements too); or one (lo, hi) per element for an array whose elements differ in meaning.
     Every numeric field has bounds. check: None, "ordered" (element 0 < element 1), "nonzero"
-    (vector of non-zero length).
+    (vector of non-zero length). sweepable: whether a sweep may give the field's numbers as ranges
+    (only meaningful for numbers).
     """
     kw = {"default_factory": lambda: default} if isinstance(default, (list, dict)) else {"default": default}
     return field(metadata={"unit": unit, "doc": doc, "bounds": bounds, "check": check, "sweepable": sweepable}, **kw)
@@ -93,7 +103,8 @@ class Motors:
     gear_ratio: float = fld(20.0, "1", "wheel gear ratio N (motor turns per wheel turn)", (1.0, 1000.0))
     voltage_limit: float = fld(24.0, "V", "supply voltage; commands saturate at ±this", (1.0, 1000.0))
     servo_rate_hz: float = fld(
-        1000.0, "Hz", "rate of the drives' wheel-rate and joint loops (voltage held between updates)", (10.0, 1e5)
+        1000.0, "Hz", "rate of the drives' wheel-rate and joint loops (voltage held between updates)", (10.0, 1e5),
+        sweepable=False,  # 1 / (servo_rate_hz · dt) must be whole: a drawn rate almost never is
     )
     rate_kp: float = fld(2.0, "V·s/rad", "wheel-rate PI loop: proportional gain", (0.0, 100.0))
     rate_ki: float = fld(40.0, "V/rad", "wheel-rate PI loop: integral gain", (0.0, 1e4))
@@ -205,7 +216,7 @@ class Target:
         check="nonzero",
     )
     height: float | None = fld(
-        None, "m", "if set, overrides position's z (B's height above the ground)", (0.0, 10.0), sweepable=True
+        None, "m", "if set, overrides position's z (B's height above the ground)", (0.0, 10.0)
     )
 
     @property
@@ -237,12 +248,12 @@ class Start:
         "absolute start [x, y, phi_deg] in W; overrides the relative fields",
         ((-WORKSPACE_M, WORKSPACE_M), (-WORKSPACE_M, WORKSPACE_M), (-360.0, 360.0)),
     )
-    distance: float = fld(3.5, "m", "from B's ground point to K's origin", (0.1, 100.0), sweepable=True)
+    distance: float = fld(3.5, "m", "from B's ground point to K's origin", (0.1, 100.0))
     bearing_deg: float = fld(
-        10.0, "deg", "where the cart stands, measured from the target normal about z", (-180.0, 180.0), sweepable=True
+        10.0, "deg", "where the cart stands, measured from the target normal about z", (-180.0, 180.0)
     )
     heading_deg: float = fld(
-        5.0, "deg", "cart heading relative to the line from the cart to B", (-180.0, 180.0), sweepable=True
+        5.0, "deg", "cart heading relative to the line from the cart to B", (-180.0, 180.0)
     )
 
 
@@ -343,11 +354,27 @@ class Run:
     """Integration and run settings."""
 
     dt: float = fld(
-        0.001, "s", "physics step (the motor electrical dynamics are discretised exactly)", (1e-5, 0.01)
+        0.001, "s", "physics step (the motor electrical dynamics are discretised exactly)", (1e-5, 0.01),
+        sweepable=False,  # the grid of the servo period and the latency
     )
     duration_s: float = fld(60.0, "s", "simulated time limit", (1e-3, 3600.0))
     seed: int = fld(
-        0, "", "seed of every random draw of the run (model errors, noise, dropout)", (0, SEED_MAX)
+        0, "", "seed of every random draw of the run (model errors, noise, dropout)", (0, SEED_MAX),
+        sweepable=False,  # a sweep draws each trial's seed from its base seed
+    )
+
+
+@dataclass(frozen=True)
+class SweepOptions:
+    """How ``ncsm sweep`` draws the ranges (no effect on a run).
+
+    With exactly two cameras and ``symmetric_cameras``, ranges go on camera[0] only and camera[1] is its mirror
+    image in the cart's x–z plane for each of them: the same draw, with position y, look_at y, yaw and roll
+    negated (every other number copied). A range on camera[1] is then refused.
+    """
+
+    symmetric_cameras: bool = fld(
+        True, "", "with two cameras, camera[1] takes the mirror image (y → −y) of every draw of camera[0]"
     )
 
 
@@ -363,6 +390,7 @@ TABLES: dict[str, type] = {
     "model": Model,
     "control": Control,
     "run": Run,
+    "sweep": SweepOptions,
 }
 
 
@@ -381,6 +409,7 @@ class Scenario:
     model: Model = field(default_factory=Model)
     control: Control = field(default_factory=Control)
     run: Run = field(default_factory=Run)
+    sweep: SweepOptions = field(default_factory=SweepOptions)
     ranges: tuple[tuple[str, float, float], ...] = ()
 
     @property
@@ -406,8 +435,15 @@ class Scenario:
             elif f.name != "ranges":
                 out[f.name] = _table_dict(v)
         for path, lo, hi in self.ranges:
-            table, key = path.split(".")
-            out[table][key] = [lo, hi]
+            table, index, key, components = parse_range_path(path)
+            holder = out[table] if index is None else out[table][index]
+            if not components:
+                holder[key] = [lo, hi]
+                continue
+            element = holder[key]
+            for i in components[:-1]:
+                element = element[i]
+            element[components[-1]] = [lo, hi]
         return out
 
 
@@ -493,8 +529,105 @@ def scenario_from_dict(data: dict[str, Any], allow_ranges: bool = False) -> Scen
                 raise ScenarioError(f"[{key}]: must be a table")
             kwargs[key] = _build(cls, value, key, allow_ranges, ranges)
     sc = Scenario(**kwargs, ranges=tuple(ranges))
+    if not sc.ranges:
+        _validate_cross(sc)
+        return sc
+    sc = _template(sc)
     _validate_cross(sc)
+    for end, name in ((1, "lower"), (2, "upper")):  # the checks across fields that the midpoint alone can miss
+        at_end = sc
+        for r in sc.ranges:
+            at_end = _mirror_draw(_set_number(at_end, r[0], r[end]), r[0], r[end])
+        try:
+            _validate_cross(replace(at_end, ranges=()))
+        except ScenarioError as e:
+            raise ScenarioError(f"{e} (with every range at its {name} end)") from None
     return sc
+
+
+RANGE_PATH = re.compile(r"([a-z_]+)(?:\[(\d+)\])?\.([a-z_0-9]+)((?:\[\d+\])*)")
+NEGATED_IN_MIRROR = {("position", (1,)), ("look_at", (1,)), ("rotation_deg", (0,)), ("rotation_deg", (2,))}
+ON_DT_GRID = ("vision.latency_s",)  # drawn values are rounded to a whole number of physics steps
+
+
+def parse_range_path(path: str) -> tuple[str, int | None, str, tuple[int, ...]]:
+    """(table, camera index or None, key, component indices) of a range's path, e.g. ``camera[0].position[1]``
+    → ("camera", 0, "position", (1,)); ``start.distance`` → ("start", None, "distance", ())."""
+    m = RANGE_PATH.fullmatch(path)
+    if m is None:
+        raise ValueError(f"not a range path: {path!r}")  # ranges are made by the loader: a bug, not bad input
+    table, index, key, components = m.groups()
+    return table, None if index is None else int(index), key, tuple(int(i) for i in re.findall(r"\d+", components))
+
+
+def _set_number(sc: Scenario, path: str, x: Any) -> Scenario:
+    """``sc`` with the number at a range's ``path`` set to ``x`` (not validated)."""
+    table, index, key, components = parse_range_path(path)
+    if table == "camera":
+        cams = list(sc.cameras)
+        cams[index] = replace(cams[index], **{key: _with_component(getattr(cams[index], key), components, x)})
+        return replace(sc, cameras=tuple(cams))
+    obj = getattr(sc, table)
+    return replace(sc, **{table: replace(obj, **{key: _with_component(getattr(obj, key), components, x)})})
+
+
+def mirrors_cameras(sc: Scenario) -> bool:
+    """Whether camera[1] takes the mirror image of camera[0]'s draws (``[sweep] symmetric_cameras``)."""
+    return len(sc.cameras) == 2 and sc.sweep.symmetric_cameras
+
+
+def _mirror_draw(sc: Scenario, path: str, x: Any) -> Scenario:
+    """After camera[0]'s number at ``path`` was set to ``x``: camera[1]'s, mirrored in the x–z plane of K."""
+    table, index, key, components = parse_range_path(path)
+    if table != "camera" or index != 0 or not mirrors_cameras(sc):
+        return sc
+    return _set_number(sc, f"camera[1].{path.partition('.')[2]}", -x if (key, components) in NEGATED_IN_MIRROR else x)
+
+
+def _template(sc: Scenario) -> Scenario:
+    """A loaded sweep template made consistent with its ranges: camera[1] mirrors camera[0] (if it should) and
+    a latency range lies on the dt grid. Raises ScenarioError for a range these rules forbid."""
+    if mirrors_cameras(sc):
+        for path, _, _ in sc.ranges:
+            if path.startswith("camera[1]."):
+                raise ScenarioError(
+                    f"{path}: camera[1] mirrors camera[0]'s ranges (y → −y); range camera[0], or set "
+                    "[sweep] symmetric_cameras = false to draw the cameras independently"
+                )
+        first, second = sc.cameras
+        for key in sorted({parse_range_path(p)[2] for p, _, _ in sc.ranges if p.startswith("camera[0].")}):
+            if key == "look_at" and second.rotation_deg is not None:
+                raise ScenarioError(
+                    "camera[1].rotation_deg: set, so camera[1] cannot mirror camera[0]'s look_at ranges; remove it, "
+                    "or set [sweep] symmetric_cameras = false"
+                )
+            if getattr(second, key) is None:  # e.g. rotation_deg ranged on camera[0] only: mirror it whole
+                value = tuple(-v if (key, (i,)) in NEGATED_IN_MIRROR else v for i, v in enumerate(getattr(first, key)))
+                sc = replace(sc, cameras=(first, replace(second, **{key: value})))
+        for path, _, _ in sc.ranges:
+            sc = _mirror_draw(sc, path, _number_at(sc, path))
+    for path, lo, hi in sc.ranges:
+        if path in ON_DT_GRID:
+            for end in (lo, hi):
+                if abs(end / sc.run.dt - round(end / sc.run.dt)) > 1e-6:
+                    raise ScenarioError(f"{path}: both ends of a range must be whole multiples of run.dt = {sc.run.dt} s, "
+                                        f"got {end}")
+            sc = _set_number(sc, path, _on_dt_grid(_number_at(sc, path), sc.run.dt))
+    return sc
+
+
+def _number_at(sc: Scenario, path: str) -> Any:
+    """The number at a range's ``path`` in ``sc``."""
+    table, index, key, components = parse_range_path(path)
+    value = getattr(sc.cameras[index] if table == "camera" else getattr(sc, table), key)
+    for i in components:
+        value = value[i]
+    return value
+
+
+def _on_dt_grid(x: float, dt: float) -> float:
+    """``x`` rounded to a whole number of physics steps ``dt``."""
+    return round(x / dt) * dt
 
 
 def _build(cls: type, table: dict[str, Any], path: str, allow_ranges: bool, ranges: list) -> Any:
@@ -508,21 +641,66 @@ def _build(cls: type, table: dict[str, Any], path: str, allow_ranges: bool, rang
             raise ScenarioError(f"{path}.{echo_name(key)}: unknown key (known: {', '.join(known)})")
         f = known[key]
         fpath = f"{path}.{key}"
-        if f.metadata["sweepable"] and isinstance(raw, list):
-            if not allow_ranges:
-                raise ScenarioError(f"{fpath}: a range [lo, hi] is only allowed in `ncsm sweep`; give a number")
-            lo, hi = _convert(raw, tuple[float, float], fpath)
-            for end in (lo, hi):  # both ends must be valid values, not just the midpoint
-                _check(end, f.metadata, fpath)
-            if not lo <= hi:
-                raise ScenarioError(f"{fpath}: range [{lo}, {hi}] has min > max")
-            ranges.append((fpath, lo, hi))
-            value = 0.5 * (lo + hi)
+        found: list[tuple[str, tuple[int, ...], Any, Any]] = []
+        if f.metadata["sweepable"]:
+            value = _convert_ranged(raw, hints[key], fpath, (), allow_ranges, found)
         else:
+            if isinstance(raw, list) and _number_type(hints[key]) is not None:
+                raise ScenarioError(f"{fpath}: not sweepable (a number; see docs/scenario.md), got {echo(raw)}")
             value = _convert(raw, hints[key], fpath)
         _check(value, f.metadata, fpath)
+        for rpath, components, lo, hi in found:  # both ends must be valid values, not just the midpoint
+            for end in (lo, hi):
+                _check(_with_component(value, components, end), f.metadata, fpath)
+            ranges.append((rpath, lo, hi))
         values[key] = value
     return cls(**values)
+
+
+def _number_type(tp: Any) -> type | None:
+    """float or int if ``tp`` (or the non-None part of an optional) is that number type, else None."""
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        tp = next(a for a in typing.get_args(tp) if a is not type(None))
+    return tp if tp in (float, int) else None
+
+
+def _convert_ranged(raw: Any, tp: Any, path: str, components: tuple[int, ...], allow_ranges: bool,
+                    found: list[tuple[str, tuple[int, ...], Any, Any]]) -> Any:
+    """``_convert``, except that wherever ``tp`` has a number, ``raw`` may hold a range [lo, hi]: its midpoint
+    goes in the value and (path, components, lo, hi) into ``found`` (components: the indices from the field's
+    value down to the number). The type decides, so a vector of numbers is never read as a range."""
+    number = _number_type(tp)
+    if number is not None and isinstance(raw, list):
+        if not allow_ranges:
+            raise ScenarioError(f"{path}: a range [lo, hi] is only allowed in `ncsm sweep`; give a number")
+        if len(raw) != 2:
+            raise ScenarioError(f"{path}: a range is [lo, hi], got {len(raw)} elements {echo(raw)}")
+        lo, hi = (_convert(x, number, f"{path}[{i}]") for i, x in enumerate(raw))
+        if not lo <= hi:
+            raise ScenarioError(f"{path}: range [{lo}, {hi}] has min > max")
+        found.append((path, components, lo, hi))
+        return lo + (hi - lo) // 2 if number is int else 0.5 * (lo + hi)
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        tp = next(a for a in typing.get_args(tp) if a is not type(None))
+    args = typing.get_args(tp)
+    if typing.get_origin(tp) is not tuple or not isinstance(raw, list) or not raw:
+        return _convert(raw, tp, path)
+    if len(args) == 2 and args[1] is Ellipsis:
+        element_types = [args[0]] * len(raw)
+    elif len(raw) == len(args):
+        element_types = list(args)
+    else:
+        return _convert(raw, tp, path)  # the length error, as for a fixed value
+    return tuple(_convert_ranged(x, a, f"{path}[{i}]", (*components, i), allow_ranges, found)
+                 for i, (x, a) in enumerate(zip(raw, element_types, strict=True)))
+
+
+def _with_component(value: Any, components: tuple[int, ...], x: Any) -> Any:
+    """``value`` (a number or nested tuples) with the number at ``components`` replaced by ``x``."""
+    if not components:
+        return x
+    i, rest = components[0], components[1:]
+    return (*value[:i], _with_component(value[i], rest, x), *value[i + 1:])
 
 
 @functools.cache
@@ -552,6 +730,10 @@ def _convert(raw: Any, tp: Any, path: str) -> Any:
         if not math.isfinite(value):
             raise ScenarioError(f"{path}: must be finite, got {echo(raw)}")
         return value + 0.0  # -0.0 becomes 0.0: a bound ±x of -0.0 would otherwise be an interval with high < low
+    if tp is bool:
+        if not isinstance(raw, bool):
+            raise ScenarioError(f"{path}: expected true or false, got {type(raw).__name__} {echo(raw)}")
+        return raw
     if tp is int:
         if isinstance(raw, bool) or not isinstance(raw, int):
             raise ScenarioError(f"{path}: expected an integer, got {type(raw).__name__} {echo(raw)}")
@@ -648,19 +830,23 @@ def start_clearance_m(sc: Scenario) -> float:
 
     The surface is the vertical plane through B across the horizontal part of the target normal; the
     corners are ``[platform] outline``'s. For a relative start with ranges (a sweep template), the
-    minimum is over the whole box of distance × bearing × heading, computed exactly; <= 0 means
-    that some start has a corner on or beyond the surface.
+    minimum is over the whole box of distance × bearing × heading, computed exactly; for an absolute
+    start, over the ranges of its x, y, φ and of B's x, y (a range on the normal is checked per draw);
+    <= 0 means that some start has a corner on or beyond the surface.
     """
     x_rear, x_front, half_w = sc.platform.outline
     corners = np.array([[x, y] for x in (x_rear, x_front) for y in (-half_w, half_w)])
     n = np.asarray(sc.target.normal, dtype=float)[:2]
     n = n / np.linalg.norm(n)
-    if sc.start.pose is not None:
-        x, y, phi = sc.start_pose
-        c, s = math.cos(phi), math.sin(phi)
-        corners_W = np.array([x, y]) + corners @ np.array([[c, s], [-s, c]])
-        return float(np.min((corners_W - sc.target.B[:2]) @ n))
     span = {path: (lo, hi) for path, lo, hi in sc.ranges}
+    if sc.start.pose is not None:
+        # A corner's normal coordinate is linear in the start's and B's x, y (least at an end of each range) and
+        # a sinusoid in φ: cos φ·(cx n0 + cy n1) + sin φ·(cx n1 − cy n0), least in closed form over φ's range.
+        ends = [span.get(f"start.pose[{i}]", (sc.start.pose[i],) * 2) for i in range(2)]
+        ends += [span.get(f"target.position[{i}]", (sc.target.position[i],) * 2) for i in range(2)]
+        phi0, phi1 = np.radians(span.get("start.pose[2]", (sc.start.pose[2],) * 2))
+        offset = min((x - bx) * n[0] + (y - by) * n[1] for x in ends[0] for y in ends[1] for bx in ends[2] for by in ends[3])
+        return offset + min(_min_sinusoid(cx * n[0] + cy * n[1], cx * n[1] - cy * n[0], phi0, phi1) for cx, cy in corners)
     d0, d1 = span.get("start.distance", (sc.start.distance,) * 2)
     b0, b1 = np.radians(span.get("start.bearing_deg", (sc.start.bearing_deg,) * 2))
     h0, h1 = np.radians(span.get("start.heading_deg", (sc.start.heading_deg,) * 2))
@@ -706,13 +892,25 @@ def with_overrides(sc: Scenario, **tables: dict[str, Any]) -> Scenario:
 
 
 def draw_trial(template: Scenario, rng: np.random.Generator) -> Scenario:
-    """Resolve every declared range of ``template`` by a uniform draw from ``rng``."""
+    """Resolve every declared range of ``template`` by a draw from ``rng``, in declaration order, and check the
+    result across fields (ScenarioError if the draw breaks a check).
+
+    A float is uniform in [lo, hi], an integer uniform over lo … hi; ``ON_DT_GRID`` fields are then rounded to
+    a whole number of ``run.dt``; camera[0]'s draws are mirrored onto camera[1] (``mirrors_cameras``) without a
+    draw of their own. So a template's existing ranges draw the same values whatever ranges follow them.
+    """
     sc = template
     for path, lo, hi in template.ranges:
-        table, key = path.split(".")
-        value = float(rng.uniform(lo, hi))
-        sc = replace(sc, **{table: replace(getattr(sc, table), **{key: value})})
-    return replace(sc, ranges=())
+        if isinstance(lo, int) and isinstance(hi, int):
+            value: float | int = int(rng.integers(lo, hi, endpoint=True))
+        else:
+            value = float(rng.uniform(lo, hi))
+        if path in ON_DT_GRID:
+            value = _on_dt_grid(value, sc.run.dt)
+        sc = _mirror_draw(_set_number(sc, path, value), path, value)
+    sc = replace(sc, ranges=())
+    _validate_cross(sc)
+    return sc
 
 
 # ---------------------------------------------------------------- docs
@@ -727,14 +925,20 @@ def reference_markdown() -> str:
         lines += ["| field | unit | default | range | meaning |", "|---|---|---|---|---|"]
         for f in fields(cls):
             default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-            d = "—" if default is None else f"`{_plain(default)}`".replace("|", "\\|")
-            extra = " *(sweepable: `[lo, hi]`)*" if f.metadata["sweepable"] else ""
+            d = "—" if default is None else f"`{_toml_text(_plain(default))}`".replace("|", "\\|")
+            numeric = f.metadata["bounds"] is not None
+            extra = " *(not sweepable)*" if numeric and not f.metadata["sweepable"] else ""
             lines.append(
                 f"| `{f.name}` | {f.metadata['unit'] or '—'} | {d} | {_bounds_text(f.metadata['bounds'])} | "
                 f"{f.metadata['doc']}{extra} |"
             )
         lines.append("")
     return "\n".join(lines)
+
+
+def _toml_text(v: Any) -> Any:
+    """A default as the reference shows it: booleans as TOML writes them, everything else as is."""
+    return str(v).lower() if isinstance(v, bool) else v
 
 
 def _bounds_text(bounds: Bounds | None) -> str:
