@@ -18,9 +18,13 @@ from typing import Any
 import numpy as np
 
 from ncsm import __version__
+from ncsm.feasibility import INFEASIBLE
 from ncsm.sim import SimResult
 
 ENGAGED_STATUSES = ("engaged",)
+# A property of the draw, not an outcome of the method: neither engaged nor failed, and left out of the
+# success rate (ncsm.experiments.stats).
+UNCOUNTED_STATUSES = (INFEASIBLE,)
 
 
 def engagement_error_m(tip_W: np.ndarray, B_W: np.ndarray, frame: np.ndarray) -> np.ndarray:

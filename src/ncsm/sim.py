@@ -29,6 +29,7 @@ from ncsm.belief import Belief, make_belief
 from ncsm.control import make_controller
 from ncsm.control.interface import Command, Controller
 from ncsm.errors import EstimationError, NcsmError
+from ncsm.feasibility import INFEASIBLE, feasibility
 from ncsm.plant import Plant, make_plant
 from ncsm.plant.interface import (
     DIVERGED_M,
@@ -277,11 +278,16 @@ def simulate(
     """Run one maneuver of ``scenario`` and return its immutable result.
 
     ``progress(t)`` is called every 100 control ticks; ``on_frame(t, imager)`` after each frame is taken.
+    A scenario whose true cameras miss B or the arm's trace at the start (``ncsm.feasibility``) ends at once
+    with the status "infeasible".
     """
     rng_model, rng_vision = seed_streams(scenario.run.seed)
     belief = make_belief(scenario, rng_model)
     controller = controller_factory(belief)
     sim = Simulation(scenario, rng_vision, on_frame)
+    view = feasibility(scenario)
+    if not view.feasible:  # the draw cannot see its task: its own status at t = 0, the controller never runs
+        return sim.result(belief, INFEASIBLE, view.message, {})
     status, message = "timeout", ""
     next_progress = 100
     try:

@@ -11,9 +11,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.ticker import MaxNLocator
 
-from ncsm.experiments.stats import ERROR_COLUMNS, PAPER_TOLERANCE_MM
+from ncsm.experiments.stats import ERROR_COLUMNS, PAPER_TOLERANCE_MM, counted
 
-STATUS_COLOURS = {"engaged": "tab:green", "timeout": "tab:orange", "lost-target": "tab:red", "aborted": "tab:purple"}
+STATUS_COLOURS = {"engaged": "tab:green", "timeout": "tab:orange", "lost-target": "tab:red", "aborted": "tab:purple",
+                  "infeasible": "0.75"}
 OTHER_COLOUR = "0.45"
 ERROR_TITLES = {
     "normal": "normal (n, out of the surface)",
@@ -62,13 +63,13 @@ def error_histograms(table: dict[str, np.ndarray], path: Path) -> None:
 
 
 def time_to_engage(table: dict[str, np.ndarray], path: Path) -> None:
-    """Histogram of the time to engage, and the fraction of all trials engaged by time t."""
+    """Histogram of the time to engage, and the fraction of the feasible trials engaged by time t."""
     engaged = table["engaged"].astype(bool)
     t = np.sort(table["time_s"][engaged])
-    n = engaged.size
+    n = int(counted(table).sum())
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
     ax1.set_title("Time to engage (engaged trials)")
-    ax2.set_title("Fraction of all trials engaged by time t")
+    ax2.set_title("Fraction of the feasible trials engaged by time t")
     if t.size == 0:
         _no_data(ax1, "no engaged trial")
         _no_data(ax2, "no engaged trial")
@@ -84,7 +85,7 @@ def time_to_engage(table: dict[str, np.ndarray], path: Path) -> None:
         ax2.set_xlim(0.0, float(np.max(table["time_s"])) * 1.02)  # to the time limit if any trial timed out
         ax2.set_ylim(0.0, 1.02)
         ax2.set_xlabel("simulated time t (s)")
-        ax2.set_ylabel(f"fraction of the {n} trials engaged")
+        ax2.set_ylabel(f"fraction of the {n} feasible trials engaged")
         ax2.legend(fontsize=8, loc="lower right")
         ax2.grid(alpha=0.3)
     fig.tight_layout()

@@ -28,7 +28,7 @@ from plotly.subplots import make_subplots
 from ncsm.experiments.figures import ERROR_TITLES, OTHER_COLOUR, STATUS_COLOURS
 from ncsm.experiments.progress import format_duration
 from ncsm.experiments.report import mm, pct, state_text
-from ncsm.experiments.stats import ERROR_COLUMNS, PAPER_TOLERANCE_MM, tolerance_table
+from ncsm.experiments.stats import ERROR_COLUMNS, PAPER_TOLERANCE_MM, counted, tolerance_table
 from ncsm.experiments.sweeps import Sweep, outcome, rerun_command
 
 FIGURES_ID = "ncsm-figures"  # the <script> element that holds every figure's JSON
@@ -187,12 +187,12 @@ def convergence_map(sweeps: Sequence[Sweep]) -> go.Figure:
 def time_to_engage(sweeps: Sequence[Sweep]) -> go.Figure:
     """Histogram of the simulated time to engage, and the fraction of all trials engaged by time t, per sweep."""
     fig = make_subplots(rows=1, cols=2, horizontal_spacing=0.1, subplot_titles=[
-        "time to engage (engaged trials)", "fraction of all finished trials engaged by time t"])
+        "time to engage (engaged trials)", "fraction of the feasible trials engaged by time t"])
     t_end = max(float(np.max(s.data.table["time_s"])) for s in sweeps)
     for i, s in enumerate(sweeps):
         table = s.data.table
         t = np.sort(table["time_s"][table["engaged"].astype(bool)])
-        n = table["trial"].size
+        n = max(1, int(counted(table).sum()))  # no feasible trial: no engaged one either, the curve stays at 0
         fig.add_trace(go.Histogram(x=table["time_s"][table["engaged"].astype(bool)], name=_name(s), legendgroup=s.label,
                                    bingroup="time", marker_color=_colour(i), opacity=0.6,
                                    hovertemplate=f"{html.escape(s.label)}<br>%{{x}} s: %{{y}} trials<extra></extra>"),
@@ -305,11 +305,11 @@ def _outcome_table(sweeps: Sequence[Sweep]) -> str:
         lo, hi = o.wilson_95
         statuses = ", ".join(f"{st} {c}" for st, c in o.statuses.items()) or "–"
         times = " / ".join("–" if math.isnan(t) else f"{t:.1f}" for t in o.engage_s)
-        cells = (_cell(s.label, True) + _cell(f"{o.engaged}/{o.finished}") + _cell(pct(o.rate))
+        cells = (_cell(s.label, True) + _cell(f"{o.engaged}/{o.feasible}") + _cell(pct(o.rate))
                  + _cell(f"[{pct(lo)}, {pct(hi)}]") + _cell(statuses, True) + _cell(f"{o.within_paper}/{o.engaged}")
                  + _cell(times))
         rows.append(_row(s, cells))
-    head = _head("sweep", "engaged", "success rate", "95 % Wilson interval", "statuses", "inside Table 1 (all 3)",
+    head = _head("sweep", "engaged / feasible", "success rate", "95 % Wilson interval", "statuses", "inside Table 1 (all 3)",
                  "time to engage (s): median / 95th / max")
     return f'<table id="outcome">{head}{"".join(rows)}</table>'
 

@@ -23,6 +23,17 @@ class Progress:
     engaged: int  # of ``done``
     ran_now: int
     elapsed_s: float  # wall time since this invocation started, s
+    infeasible: int = 0  # of ``done``: draws that could not see their task (not counted in the success rate)
+
+    @property
+    def feasible(self) -> int:
+        """Stored trials the success rate counts."""
+        return self.done - self.infeasible
+
+    @property
+    def infeasible_text(self) -> str:
+        """``, 2 infeasible`` when some draws were infeasible, else empty."""
+        return f", {self.infeasible} infeasible" if self.infeasible else ""
 
     @property
     def trials_per_min(self) -> float:
@@ -48,13 +59,13 @@ def format_duration(seconds: float) -> str:
 
 
 def render_progress(p: Progress, width: int = 24) -> str:
-    """One line: count, bar, percentage, running success rate, throughput, ETA."""
+    """One line: count, bar, percentage, running success rate (over the feasible draws), throughput, ETA."""
     filled = round(width * p.done / p.total)
-    rate = f"{100.0 * p.engaged / p.done:.1f}%" if p.done else "--"
+    rate = f"{100.0 * p.engaged / p.feasible:.1f}%" if p.feasible else "--"
     per_min = f"{p.trials_per_min:.1f}" if math.isfinite(p.trials_per_min) else "--"
     return (
         f"{p.done:>{len(str(p.total))}}/{p.total} [{'#' * filled}{'.' * (width - filled)}] "
-        f"{100.0 * p.done / p.total:3.0f}%  engaged {p.engaged}/{p.done} ({rate})  "
+        f"{100.0 * p.done / p.total:3.0f}%  engaged {p.engaged}/{p.feasible} ({rate}){p.infeasible_text}  "
         f"{per_min} trials/min  ETA {format_duration(p.eta_s)}"
     )
 
@@ -62,12 +73,16 @@ def render_progress(p: Progress, width: int = 24) -> str:
 def render_summary(p: Progress, where: str, backend: str) -> str:
     """The line printed when a sweep ends: counts, success rate with its 95 % Wilson interval, wall time."""
     resumed = p.done - p.ran_now
-    lo, hi = wilson_interval(p.engaged, p.done)
     per_min = f", {p.trials_per_min:.1f} trials/min" if math.isfinite(p.trials_per_min) else ""
+    if p.feasible:
+        lo, hi = wilson_interval(p.engaged, p.feasible)
+        rate = (f"engaged {p.engaged}/{p.feasible} = {100.0 * p.engaged / p.feasible:.1f}% "
+                f"(95% CI {100.0 * lo:.1f}–{100.0 * hi:.1f}%){p.infeasible_text}")
+    else:
+        rate = f"all {p.done} draws infeasible"
     return (
         f"sweep: {p.done}/{p.total} trials in {where} ({p.ran_now} run now, {resumed} stored before); "
-        f"engaged {p.engaged}/{p.done} = {100.0 * p.engaged / p.done:.1f}% "
-        f"(95% CI {100.0 * lo:.1f}–{100.0 * hi:.1f}%); {format_duration(p.elapsed_s)} on {backend}{per_min}"
+        f"{rate}; {format_duration(p.elapsed_s)} on {backend}{per_min}"
     )
 
 

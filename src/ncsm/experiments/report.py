@@ -148,15 +148,16 @@ def comparison_markdown(sweeps: Sequence[Sweep]) -> str:
         "",
         "## Outcome",
         "",
-        "| sweep | engaged | success rate | 95 % Wilson interval | inside Table 1 | time to engage (s): median / 95th / max |",
-        "|---|---|---|---|---|---|",
+        "| sweep | engaged / feasible | infeasible draws | success rate | 95 % Wilson interval | inside Table 1 | "
+        "time to engage (s): median / 95th / max |",
+        "|---|---|---|---|---|---|---|",
     ]
     for s in sweeps:
         o = outcome(s.data.table)
         lo, hi = o.wilson_95
         times = " / ".join("–" if math.isnan(t) else f"{t:.1f}" for t in o.engage_s)
-        lines.append(f"| {s.label} | {o.engaged}/{o.finished} | {pct(o.rate)} | [{pct(lo)}, {pct(hi)}] | "
-                     f"{o.within_paper}/{o.engaged} | {times} |")
+        lines.append(f"| {s.label} | {o.engaged}/{o.feasible} | {o.finished - o.feasible} | {pct(o.rate)} | "
+                     f"[{pct(lo)}, {pct(hi)}] | {o.within_paper}/{o.engaged} | {times} |")
     lines += [
         "",
         "## Engagement tolerance (engaged trials)",
@@ -213,12 +214,19 @@ def _outcome(table: dict[str, np.ndarray], h: str) -> list[str]:
     lo, hi = o.wilson_95
     lines = [f"{h}# Outcome", "", "| status | trials | share |", "|---|---|---|"]
     lines += [f"| {s} | {c} | {pct(c / o.finished)} |" for s, c in o.statuses.items()]
+    infeasible = o.finished - o.feasible
+    if not o.feasible:
+        return [*lines, "", f"**Every finished trial is an infeasible draw ({infeasible}): no success rate.**", ""]
     lines += [
         "",
-        f"**Success rate (engaged): {o.engaged}/{o.finished} = {pct(o.rate)}; 95 % Wilson score interval "
+        f"**Success rate (engaged): {o.engaged}/{o.feasible} = {pct(o.rate)}; 95 % Wilson score interval "
         f"[{pct(lo)}, {pct(hi)}].**",
         "",
     ]
+    if infeasible:
+        lines += [f"The rate is over the {o.feasible} feasible trials: {infeasible} drawn platforms "
+                  f"({pct(infeasible / o.finished)}) did not have B or the arm's cue trace in every camera at the start "
+                  "(status `infeasible`: a property of the draw, not a failure of the method; they never ran).", ""]
     return lines
 
 

@@ -13,7 +13,7 @@ from ncsm.experiments.progress import Progress
 from ncsm.experiments.spec import SweepSpec, trial_scenarios
 from ncsm.experiments.stats import sweep_summary
 from ncsm.experiments.store import SweepStore, read_sweep
-from ncsm.record import result_record
+from ncsm.record import ENGAGED_STATUSES, UNCOUNTED_STATUSES, result_record
 from ncsm.scenario import Control, Scenario
 from ncsm.sim import simulate
 
@@ -53,7 +53,9 @@ def run_sweep(
     pending = [k for k in range(spec.trials) if k not in finished]
     start = time.monotonic()
     store.begin_run(backend.description)
-    p = Progress(total=spec.trials, done=len(finished), engaged=sum(finished.values()), ran_now=0, elapsed_s=0.0)
+    statuses = list(finished.values())
+    p = Progress(total=spec.trials, done=len(finished), engaged=sum(s in ENGAGED_STATUSES for s in statuses), ran_now=0,
+                 elapsed_s=0.0, infeasible=sum(s in UNCOUNTED_STATUSES for s in statuses))
     on_progress(p)
     for k, record in backend.map_unordered(run_trial, trial_scenarios(spec, pending)):
         store.add(k, record)
@@ -63,6 +65,7 @@ def run_sweep(
             engaged=p.engaged + int(record["engaged"]),
             ran_now=p.ran_now + 1,
             elapsed_s=time.monotonic() - start,
+            infeasible=p.infeasible + int(record["status"] in UNCOUNTED_STATUSES),
         )
         on_progress(p)
     store.write_summary(sweep_summary(read_sweep(store.directory).table, spec.trials))

@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from ncsm.record import UNCOUNTED_STATUSES
+
 Z_95 = 1.959963984540054  # standard normal quantile at 0.975 (two-sided 95 %)
 
 ERROR_COLUMNS = (  # (label, table column): the paper's Table 1 directions, then the norm
@@ -82,12 +84,13 @@ class Agreement:
 
 
 def agreement(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> Agreement:
-    """``Agreement`` of two sweep tables (each with at least one finished trial)."""
+    """``Agreement`` of two sweep tables (each with at least one finished trial; a sweep of infeasible draws only
+    has no rate, and its interval is taken as [0, 1])."""
     from scipy.stats import ks_2samp  # only the comparison needs scipy.stats (slow to import)
 
     def rate(t: dict[str, np.ndarray]) -> tuple[float, tuple[float, float]]:
-        k, n = int(t["engaged"].astype(bool).sum()), int(t["engaged"].size)
-        return k / n, wilson_interval(k, n)
+        k, n = success_rate(t)
+        return (k / n, wilson_interval(k, n)) if n else (math.nan, (0.0, 1.0))
 
     (ra, (la, ha)), (rb, (lb, hb)) = rate(a), rate(b)
     ks = {}
@@ -95,6 +98,16 @@ def agreement(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> Agreement:
         xa, xb = (t[column][t["engaged"].astype(bool)] for t in (a, b))
         ks[label] = float(ks_2samp(xa, xb).pvalue) if xa.size and xb.size else math.nan
     return Agreement(rates_overlap=bool(lb <= ra <= hb and la <= rb <= ha), ks_p=ks)
+
+
+def counted(table: dict[str, np.ndarray]) -> np.ndarray:
+    """Mask of the trials a success rate counts: all but the infeasible draws (``UNCOUNTED_STATUSES``)."""
+    return ~np.isin(table["status"], UNCOUNTED_STATUSES)
+
+
+def success_rate(table: dict[str, np.ndarray]) -> tuple[int, int]:
+    """(engaged, counted) trials of a sweep table: the success rate is their ratio, over the feasible draws."""
+    return int(table["engaged"].astype(bool).sum()), int(counted(table).sum())
 
 
 def status_counts(table: dict[str, np.ndarray]) -> dict[str, int]:
@@ -106,13 +119,15 @@ def status_counts(table: dict[str, np.ndarray]) -> dict[str, int]:
 def sweep_summary(table: dict[str, np.ndarray], trials: int) -> dict[str, Any]:
     """JSON-able summary of a sweep table: counts, success rate with its 95 % Wilson interval, tolerances (mm).
 
-    Undefined values (no finished or no engaged trial) are None.
+    The success rate is over the feasible trials (``feasible``: finished minus the infeasible draws).
+    Undefined values (no feasible or no engaged trial) are None.
     """
-    n = int(table["trial"].size)
-    k = int(table["engaged"].sum())
+    k, n = success_rate(table)
     return {
         "trials": trials,
-        "finished": n,
+        "finished": int(table["trial"].size),
+        "feasible": n,
+        "infeasible": int(table["trial"].size) - n,
         "engaged": k,
         "statuses": status_counts(table),
         "success_rate": k / n if n else None,

@@ -118,9 +118,9 @@ class SweepStore:
                     f"{self.path}: holds a sweep with {what}{values}; resume with the same inputs or use another --out"
                 )
 
-    def finished(self) -> dict[int, bool]:
-        """Trials already stored: index → engaged."""
-        return {k: bool(e) for k, e in self._con.execute("SELECT trial, engaged FROM trials")}
+    def finished(self) -> dict[int, str]:
+        """Trials already stored: index → status."""
+        return {k: s for k, s in self._con.execute("SELECT trial, status FROM trials")}
 
     def begin_run(self, backend: str) -> None:
         """Start this invocation's row of the runs log; later ``add`` calls update its count and wall time."""

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from ncsm.experiments.errors import SweepError
-from ncsm.experiments.stats import status_counts, wilson_interval, within_paper_tolerance
+from ncsm.experiments.stats import status_counts, success_rate, wilson_interval, within_paper_tolerance
 from ncsm.experiments.store import SweepData, check_store, read_runs, read_sweep
 
 
@@ -52,9 +52,10 @@ class Outcome:
     """How the finished trials of one sweep ended. Times in s (simulated); NaN when no trial engaged."""
 
     finished: int
+    feasible: int  # finished trials but the infeasible draws: the success rate's denominator
     engaged: int
-    rate: float  # engaged / finished (NaN if none finished)
-    wilson_95: tuple[float, float]  # 95 % Wilson score interval of the rate (NaN, NaN if none finished)
+    rate: float  # engaged / feasible (NaN if none is)
+    wilson_95: tuple[float, float]  # 95 % Wilson score interval of the rate (NaN, NaN if no trial is feasible)
     statuses: dict[str, int]  # trials per status, most frequent first
     within_paper: int  # engaged trials inside the paper's Table 1 in all three directions
     engage_s: tuple[float, float, float]  # time to engage: median, 95th percentile, max
@@ -92,12 +93,12 @@ def sweep_labels(paths: Sequence[Path]) -> tuple[str, ...]:
 
 def outcome(table: dict[str, np.ndarray]) -> Outcome:
     """The ``Outcome`` of a sweep's trials table."""
-    n = int(table["trial"].size)
     engaged = table["engaged"].astype(bool)
-    k = int(engaged.sum())
+    k, n = success_rate(table)
     t = table["time_s"][engaged]
     return Outcome(
-        finished=n,
+        finished=int(table["trial"].size),
+        feasible=n,
         engaged=k,
         rate=k / n if n else math.nan,
         wilson_95=wilson_interval(k, n) if n else (math.nan, math.nan),
