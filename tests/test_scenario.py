@@ -430,3 +430,100 @@ def test_negative_zero_is_read_as_zero():
     for nominal, true in zip(belief.cameras, sc.cameras, strict=True):  # no pose error: the true pose
         assert np.allclose(nominal.R_KC, true.R_KC, rtol=0, atol=1e-15)
         assert np.allclose(nominal.p_KO, true.position, rtol=0, atol=1e-15)
+
+
+# ---------------------------------------------------------------- ranges on every number (issue 11)
+
+SWEEP_DEFAULT_DRAWS = {  # (run seed, distance, bearing_deg, heading_deg, height) of trials of sweep_default.toml,
+    # as main drew them before ranges covered every field (commit 95cace9); trial 448 is docs/sweep.md's failure
+    0: (8697063857760222071, 2.9490114571564945, 13.340555318989523, -11.231907437019203, 0.39804172688023953),
+    1: (6246038554070098266, 2.7289602456284636, 6.705827779308713, -2.307005105365956, 0.5382228112600805),
+    448: (987014534700487636, 4.809446244991939, 25.977700956392212, -3.5614114313642187, 0.28752432629815716),
+    999: (5988877290145238547, 2.355153110698239, -18.90273438073364, -7.430882890381891, 0.4044290252188433),
+}
+
+
+def test_an_existing_sweep_file_draws_exactly_what_it_drew_before():
+    from ncsm.experiments.spec import load_spec, trial_scenarios
+
+    spec = load_spec(ROOT / "scenarios" / "sweep_default.toml", 1000, None, ())
+    for k, sc in trial_scenarios(spec, SWEEP_DEFAULT_DRAWS):
+        got = (sc.run.seed, sc.start.distance, sc.start.bearing_deg, sc.start.heading_deg, sc.target.height)
+        assert got == SWEEP_DEFAULT_DRAWS[k], k  # the same generator calls in the same order: bit for bit
+
+
+def _ranges(text: str) -> dict[str, tuple[float, float]]:
+    return {p: (lo, hi) for p, lo, hi in parse_scenario(text, allow_ranges=True).ranges}
+
+
+def test_the_type_says_where_a_number_goes_so_a_vector_is_never_a_range():
+    cams = '[[camera]]\nname = "a"\n{}\n[[camera]]\nname = "b"\n[sweep]\nsymmetric_cameras = false\n'
+    assert _ranges(cams.format("position = [-0.35, 0.25, 0.9]")) == {}  # a fixed vector
+    assert _ranges(cams.format("position = [[-0.45, -0.2], 0.25, 0.9]")) == {"camera[0].position[0]": (-0.45, -0.2)}
+    assert _ranges(cams.format("focal_px = [850, 1400]")) == {"camera[0].focal_px": (850.0, 1400.0)}
+    assert _ranges("[arm]\nlimits_deg = [-20, 50]\n") == {}  # two numbers of a 2-vector, not a range
+    assert _ranges("[arm]\nlimits_deg = [[-30, -10], [40, 60]]\n") == {"arm.limits_deg[0]": (-30.0, -10.0),
+                                                                       "arm.limits_deg[1]": (40.0, 60.0)}
+    assert _ranges("[arm]\ncues = [[0.36, 0, 0.02], [[0.4, 0.45], 0, -0.02]]\n") == {"arm.cues[1][0]": (0.4, 0.45)}
+    for text, message in [
+        (cams.format("position = [-0.45, -0.2]"), r"camera\[0\]\.position: expected 3 elements, got 2"),
+        (cams.format("principal_px = [[600, 680], [479.5]]"), r"principal_px\[1\]: a range is \[lo, hi\], got 1"),
+        (cams.format("focal_px = [[850, 900], [1000, 1400]]"), r"focal_px\[0\]: expected a number"),
+        ("[arm]\nlimits_deg = [[-30, 60], 50]\n", r"arm\.limits_deg: must be in increasing order"),  # at an end
+        ("[run]\nseed = [1, 2]\n", r"run\.seed: not sweepable"),
+        ("[motors]\nservo_rate_hz = [500, 1000]\n", r"motors\.servo_rate_hz: not sweepable"),
+        ("[vision]\nlatency_s = [0.05, 0.2005]\n", r"vision\.latency_s: both ends of a range must be whole multiples"),
+        ("[sweep]\nsymmetric_cameras = 1\n", r"sweep\.symmetric_cameras: expected true or false"),
+    ]:
+        with pytest.raises(ScenarioError, match=message):
+            parse_scenario(text, allow_ranges=True)
+    with pytest.raises(ScenarioError, match=r"camera\[0\]\.position\[0\]: a range \[lo, hi\] is only allowed in `ncsm sweep`"):
+        parse_scenario(cams.format("position = [[-0.45, -0.2], 0.25, 0.9]"))
+
+
+def test_integer_ranges_draw_integers_over_both_ends_and_latency_lands_on_the_dt_grid():
+    sc = parse_scenario("[control]\naverage_frames = [5, 8]\n[vision]\nlatency_s = [0.05, 0.2]\n", allow_ranges=True)
+    assert sc.control.average_frames == 6 and sc.vision.latency_s == pytest.approx(0.125)  # the midpoints
+    draws = [draw_trial(sc, np.random.default_rng(k)) for k in range(200)]
+    frames = [d.control.average_frames for d in draws]
+    assert set(frames) == {5, 6, 7, 8} and all(isinstance(f, int) for f in frames)
+    steps = np.array([d.vision.latency_s / d.run.dt for d in draws])
+    assert np.abs(steps - np.round(steps)).max() < 1e-6 and steps.min() >= 50 - 1e-6 and steps.max() <= 200 + 1e-6
+    assert len(set(np.round(steps))) > 100  # rounded, not collapsed onto a few values
+
+
+def test_the_second_camera_mirrors_the_first_unless_the_file_says_otherwise():
+    two = '[[camera]]\nname = "l"\n{}\n[[camera]]\nname = "r"\n{}'
+    left = "position = [[-0.45, -0.2], [0.15, 0.35], [0.8, 1.1]]\nlook_at = [1.6, [-0.1, 0.1], 0.4]\nfocal_px = [850, 1400]"
+    sc = parse_scenario(two.format(left, ""), allow_ranges=True)
+    assert [p for p, _, _ in sc.ranges] == ["camera[0].position[0]", "camera[0].position[1]", "camera[0].position[2]",
+                                            "camera[0].look_at[1]", "camera[0].focal_px"]  # one draw each, for both
+    for k in range(20):
+        d = draw_trial(sc, np.random.default_rng(k))
+        a, b = d.cameras
+        assert b.position == (a.position[0], -a.position[1], a.position[2]) and a.position[1] > 0.0
+        assert b.look_at == (a.look_at[0], -a.look_at[1], a.look_at[2]) and b.focal_px == a.focal_px
+        assert b.name == "r"
+        # the mirror image in K's x–z plane, its image x axis flipped to stay right-handed (x right, y down)
+        np.testing.assert_allclose(b.R_KC, np.diag([1.0, -1.0, 1.0]) @ a.R_KC @ np.diag([-1.0, 1.0, 1.0]), atol=1e-12)
+    rot = parse_scenario(two.format("rotation_deg = [[5, 15], 20, [-2, 2]]", ""), allow_ranges=True)
+    d = draw_trial(rot, np.random.default_rng(3))
+    assert d.cameras[1].rotation_deg == (-d.cameras[0].rotation_deg[0], 20.0, -d.cameras[0].rotation_deg[2])
+    np.testing.assert_allclose(d.cameras[1].R_KC, np.diag([1.0, -1.0, 1.0]) @ d.cameras[0].R_KC @ np.diag([-1.0, 1.0, 1.0]),
+                               atol=1e-12)  # negating yaw and roll is the same mirror image
+    with pytest.raises(ScenarioError, match=r"camera\[1\]\.focal_px: camera\[1\] mirrors camera\[0\]'s ranges .* "
+                                            r"symmetric_cameras = false"):
+        parse_scenario(two.format("", "focal_px = [850, 1400]"), allow_ranges=True)
+    independent = parse_scenario(two.format(left, "focal_px = [850, 1400]") + "\n[sweep]\nsymmetric_cameras = false\n",
+                                 allow_ranges=True)
+    d = draw_trial(independent, np.random.default_rng(0))
+    assert d.cameras[1].position == (-0.35, 0.25, 0.9)  # its own (default) value: nothing mirrored
+    assert d.cameras[1].focal_px != d.cameras[0].focal_px  # its own draw
+    assert scenario_from_dict(sc.to_dict(), allow_ranges=True) == sc  # the template round-trips with its ranges
+
+
+def test_ranges_on_an_absolute_start_keep_every_start_out_of_the_wall():
+    ok = parse_scenario("[start]\npose = [[-3.0, -2.0], [-1.0, 1.0], [-30, 30]]\n", allow_ranges=True)
+    assert start_clearance_m(ok) == pytest.approx(2.0 - 0.15 * math.cos(math.radians(30)) - 0.25 * math.sin(math.radians(30)))
+    with pytest.raises(ScenarioError, match=r"start\.pose: .* beyond the target's surface, for some start"):
+        parse_scenario("[start]\npose = [[-3.0, -0.1], 0.0, 0.0]\n", allow_ranges=True)

@@ -818,7 +818,7 @@ def _validate_cross(sc: Scenario) -> None:
     clearance = start_clearance_m(sc)
     if clearance <= 0.0:
         where = "start.pose" if sc.start.pose is not None else "start.distance"
-        every = ", for some start its ranges allow" if sc.ranges and sc.start.pose is None else ""
+        every = ", for some start its ranges allow" if any(p.startswith(("start.", "target.")) for p, _, _ in sc.ranges) else ""
         raise ScenarioError(
             f"{where}: the cart's outline (platform.outline) starts {-clearance:.3g} m beyond the target's surface{every}; "
             "start farther from B"

@@ -2,7 +2,8 @@
 
 Trial k's randomness comes from child k of ``numpy.random.SeedSequence(base_seed).spawn(trials)``
 (``trial_seed_sequence``): its generator first draws the trial's ``[run] seed`` (which drives the nominal model's errors and
-the image noise inside ``simulate``) and then the declared ranges, in declaration order. So trial k
+the image noise inside ``simulate``) and then the declared ranges, in declaration order (``draw_trial``:
+camera[1]'s mirrored numbers draw nothing of their own). So trial k
 depends only on (template, base_seed, k): not on the number of workers, nor on the order in which
 trials finish, nor on which trials were run before an interruption.
 """
@@ -113,9 +114,17 @@ def check_ranges(template: Scenario) -> None:
 
 
 def trial_scenarios(spec: SweepSpec, trials: Iterable[int]) -> Iterator[tuple[int, Scenario]]:
-    """(k, resolved scenario of trial k) for each k in ``trials``."""
+    """(k, resolved scenario of trial k) for each k in ``trials``.
+
+    Raises ScenarioError naming the trial if its draw breaks a check across fields that the template's midpoint
+    and range ends passed (``ncsm.scenario.draw_trial``).
+    """
     for k in trials:
-        yield k, trial_scenario(spec.template, trial_seed_sequence(spec.base_seed, k))
+        try:
+            sc = trial_scenario(spec.template, trial_seed_sequence(spec.base_seed, k))
+        except ScenarioError as e:
+            raise ScenarioError(f"trial {k} draws an invalid scenario: {e}; narrow the ranges") from None
+        yield k, sc
 
 
 def trial_seed_sequence(base_seed: int, k: int) -> np.random.SeedSequence:
