@@ -169,6 +169,7 @@ def test_stored_record_reruns_to_the_same_record(quick, tmp_path):
         ("[vision]\nrate_hz = [15.0, 1000.0]\n", (), "(with every range at its upper end)"),
         ('[ranges]\n"start.distance" = [2.0, 5.0]\n', (), "[ranges]: unknown table"),
         ("[start]\npose = [-2, 1, 0]\nbearing_deg = [-5.0, 5.0]\n", (), "start.bearing_deg: a range has no effect"),
+        ("[target]\nheight = 0.4\nposition = [0, 0, [0.3, 0.5]]\n", (), "target.position[2]: a range has no effect"),
         ("", ("--trials", "0"), "--trials: must be in [1, 100000], got 0"),
         ("", ("--trials", "-3"), "--trials: must be in [1, 100000], got -3"),
         ("", ("--trials", "1000000000000"), "--trials: must be in [1, 100000], got 1000000000000"),

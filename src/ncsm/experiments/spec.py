@@ -21,7 +21,7 @@ import numpy as np
 from ncsm import __version__
 from ncsm.errors import ScenarioError, echo, echo_name
 from ncsm.experiments.errors import SweepError
-from ncsm.scenario import SEED_MAX, Scenario, draw_trial, load_scenario, scenario_from_dict
+from ncsm.scenario import SEED_MAX, Scenario, draw_trial, load_scenario, parse_range_path, scenario_from_dict
 
 MAX_TRIALS = 100_000  # SeedSequence.spawn and the queued trials are held in memory; 1000 trials take 40 min on 2 cores
 RELATIVE_START_FIELDS = ("start.distance", "start.bearing_deg", "start.heading_deg")
@@ -111,6 +111,12 @@ def check_ranges(template: Scenario) -> None:
     for path, _, _ in template.ranges:
         if template.start.pose is not None and path in RELATIVE_START_FIELDS:
             raise ScenarioError(f"{path}: a range has no effect when start.pose is set; remove one of them")
+        if template.target.height is not None and path == "target.position[2]":
+            raise ScenarioError(f"{path}: a range has no effect when target.height is set; range target.height instead")
+        table, index, key, _ = parse_range_path(path)
+        if table == "camera" and key == "look_at" and template.cameras[index].rotation_deg is not None:
+            raise ScenarioError(f"{path}: a range has no effect when camera[{index}].rotation_deg is set; "
+                                "remove one of them")
 
 
 def trial_scenarios(spec: SweepSpec, trials: Iterable[int]) -> Iterator[tuple[int, Scenario]]:
