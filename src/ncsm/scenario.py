@@ -17,7 +17,7 @@ each range's midpoint in its place and the range in ``Scenario.ranges`` as
 (path, lo, hi), path naming the number (``camera[0].position[0]``), in the
 order the file declares them: the draw order. ``draw_trial`` replaces each by a
 uniform draw (integers: uniform over lo … hi), mirrors camera[0]'s draws onto
-camera[1] when ``[sweep] symmetric_cameras`` (``mirrored``), and puts a drawn
+camera[1] when ``[sweep] symmetric_cameras`` (``mirrors_cameras``), and puts a drawn
 latency on the ``run.dt`` grid.
 """
 
