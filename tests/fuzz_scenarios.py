@@ -72,6 +72,8 @@ def _value(tp: Any, bounds: Any) -> st.SearchStrategy:
         return st.sampled_from(args)
     if tp is str:
         return st.text(max_size=12)
+    if tp is bool:
+        return st.booleans()
     if tp in (int, float):
         return _number(*bounds, is_int=tp is int)
     if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
