@@ -2,7 +2,8 @@
 
 Trial k's randomness comes from child k of ``numpy.random.SeedSequence(base_seed).spawn(trials)``
 (``trial_seed_sequence``): its generator first draws the trial's ``[run] seed`` (which drives the nominal model's errors and
-the image noise inside ``simulate``) and then the declared ranges, in declaration order. So trial k
+the image noise inside ``simulate``) and then the declared ranges, in declaration order (``draw_trial``:
+camera[1]'s mirrored numbers draw nothing of their own). So trial k
 depends only on (template, base_seed, k): not on the number of workers, nor on the order in which
 trials finish, nor on which trials were run before an interruption.
 """
@@ -20,7 +21,7 @@ import numpy as np
 from ncsm import __version__
 from ncsm.errors import ScenarioError, echo, echo_name
 from ncsm.experiments.errors import SweepError
-from ncsm.scenario import SEED_MAX, Scenario, draw_trial, load_scenario, scenario_from_dict
+from ncsm.scenario import SEED_MAX, Scenario, draw_trial, load_scenario, parse_range_path, scenario_from_dict
 
 MAX_TRIALS = 100_000  # SeedSequence.spawn and the queued trials are held in memory; 1000 trials take 40 min on 2 cores
 RELATIVE_START_FIELDS = ("start.distance", "start.bearing_deg", "start.heading_deg")
@@ -110,12 +111,26 @@ def check_ranges(template: Scenario) -> None:
     for path, _, _ in template.ranges:
         if template.start.pose is not None and path in RELATIVE_START_FIELDS:
             raise ScenarioError(f"{path}: a range has no effect when start.pose is set; remove one of them")
+        if template.target.height is not None and path == "target.position[2]":
+            raise ScenarioError(f"{path}: a range has no effect when target.height is set; range target.height instead")
+        table, index, key, _ = parse_range_path(path)
+        if table == "camera" and key == "look_at" and template.cameras[index].rotation_deg is not None:
+            raise ScenarioError(f"{path}: a range has no effect when camera[{index}].rotation_deg is set; "
+                                "remove one of them")
 
 
 def trial_scenarios(spec: SweepSpec, trials: Iterable[int]) -> Iterator[tuple[int, Scenario]]:
-    """(k, resolved scenario of trial k) for each k in ``trials``."""
+    """(k, resolved scenario of trial k) for each k in ``trials``.
+
+    Raises ScenarioError naming the trial if its draw breaks a check across fields that the template's midpoint
+    and range ends passed (``ncsm.scenario.draw_trial``).
+    """
     for k in trials:
-        yield k, trial_scenario(spec.template, trial_seed_sequence(spec.base_seed, k))
+        try:
+            sc = trial_scenario(spec.template, trial_seed_sequence(spec.base_seed, k))
+        except ScenarioError as e:
+            raise ScenarioError(f"trial {k} draws an invalid scenario: {e}; narrow the ranges") from None
+        yield k, sc
 
 
 def trial_seed_sequence(base_seed: int, k: int) -> np.random.SeedSequence:
