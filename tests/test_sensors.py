@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from ncsm.geometry import look_at_rotation, world_to_cart
@@ -46,13 +46,25 @@ def test_behind_and_outside_not_detected():
 
 
 @settings(max_examples=60, deadline=None)
+@example(u=0.0, v=0.0, depth=1.0, k1=-0.1953125, k2=-0.03125)  # beyond the fold (found by hypothesis)
 @given(
     u=st.floats(0, 1279), v=st.floats(0, 959), depth=st.floats(0.2, 20.0),
     k1=st.floats(-0.2, 0.2), k2=st.floats(-0.05, 0.05),
 )
 def test_project_back_project_round_trip(u, v, depth, k1, k2):
+    """Every pixel a ray images round-trips; a pixel beyond the fold of a strong barrel distortion (no ray
+    images it: e.g. the corner for k1 = −0.195, k2 = −0.031) back-projects to NaN, never to a wrong ray."""
     cam = CameraModel(CAM.R_KC, CAM.p_KO, CAM.focal_px, CAM.principal_px, CAM.resolution, (k1, k2))
     p = back_project(cam, np.array([u, v]), depth)
+    rho = np.linspace(0.0, 3.0, 300_001)
+    d = rho * (1.0 + k1 * rho**2 + k2 * rho**4)
+    rising = np.diff(d) > 0
+    d_max = d[: np.argmin(rising)].max() if not rising.all() else np.inf  # the fold: d's first maximum
+    rho_d = float(np.hypot(u - CAM.principal_px[0], v - CAM.principal_px[1]) / CAM.focal_px)
+    if np.isnan(p).any():
+        assert rho_d > d_max * (1.0 - 1e-3)
+        return
+    assert rho_d < d_max * (1.0 + 1e-3)
     assert to_camera_frame(cam, p)[2] == pytest.approx(depth, rel=1e-12)
     uv, _ = project(cam, p)
     np.testing.assert_allclose(uv, [u, v], atol=1e-6)

@@ -560,7 +560,7 @@ def test_kernels_compile_in_the_parent_once_per_version(tmp_path, monkeypatch):
     monkeypatch.setattr(runner, "simulate", lambda sc: ran.append(sc.control.base))
     lines: list[str] = []
     runner.compile_kernels(lines.append)
-    assert sorted(ran) == ["arc", "open-loop", "servo-horizontal", "servo-trace"] and len(lines) == 1
+    assert sorted(ran) == ["arc", "csm", "open-loop", "servo-horizontal", "servo-trace"] and len(lines) == 1
     assert jit.compiled() and (tmp_path / "numba-test" / jit.WARM_MARKER).exists()
     runner.compile_kernels(lines.append)
-    assert len(ran) == 4 and len(lines) == 1  # warm: nothing run, nothing said
+    assert len(ran) == 5 and len(lines) == 1  # warm: nothing run, nothing said

@@ -123,7 +123,9 @@ def undistort_normalized(cam: CameraModel, uv: ArrayLike, tol: float = 1e-14, ma
     """Normalised coordinates (xn, yn) (..., 2) of pixel points, removing radial distortion.
 
     Fixed-point inversion of d(ρ²) to ``tol`` (normalised units); converges
-    for the mild distortion of ordinary lenses (|k1 ρ²| < 0.3).
+    for the mild distortion of ordinary lenses (|k1 ρ²| < 0.3). NaN for a pixel
+    that no ray images: beyond the fold of a strong barrel distortion, where
+    ρ(1 + k1 ρ² + k2 ρ⁴) has passed its maximum (checked by distorting back).
     """
     m = (np.asarray(uv, dtype=float) - cam.principal_px) / cam.focal_px
     k1, k2 = cam.distortion
@@ -137,7 +139,9 @@ def undistort_normalized(cam: CameraModel, uv: ArrayLike, tol: float = 1e-14, ma
         xn = new
         if done:
             break
-    return xn
+    rho2 = np.sum(xn * xn, axis=-1, keepdims=True)
+    miss = np.max(np.abs(xn * (1.0 + k1 * rho2 + k2 * rho2 * rho2) - m), axis=-1, keepdims=True) > 1e-9
+    return np.where(miss, np.nan, xn)
 
 
 def back_project(cam: CameraModel, uv: ArrayLike, depth: ArrayLike) -> Array:
