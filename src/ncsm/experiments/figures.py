@@ -14,7 +14,7 @@ from matplotlib.ticker import MaxNLocator
 from ncsm.experiments.stats import ERROR_COLUMNS, PAPER_TOLERANCE_MM, counted
 
 STATUS_COLOURS = {"engaged": "tab:green", "timeout": "tab:orange", "lost-target": "tab:red", "aborted": "tab:purple",
-                  "infeasible": "0.75"}
+                  "unconverged": "tab:brown", "infeasible": "0.75"}
 OTHER_COLOUR = "0.45"
 ERROR_TITLES = {
     "normal": "normal (n, out of the surface)",

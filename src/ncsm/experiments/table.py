@@ -16,7 +16,7 @@ from ncsm.scenario import scenario_from_dict
 COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("trial", "INTEGER PRIMARY KEY", "trial index k, 0 … N−1"),
     ("seed", "INTEGER", "the trial's [run] seed (model-error and image-noise draws)"),
-    ("status", "TEXT", "engaged | timeout | lost-target | aborted | …"),
+    ("status", "TEXT", "engaged | unconverged | timeout | lost-target | aborted | infeasible | …"),
     ("engaged", "INTEGER", "1 if the status is engaged, else 0"),
     ("error_normal_mm", "REAL", "tip − target along the target normal n, mm (paper Table 1 x)"),
     ("error_tangent_h_mm", "REAL", "tip − target along the horizontal tangent t1, mm (Table 1 y)"),
