@@ -85,3 +85,14 @@ def test_noisy_look_then_move_stops_near_the_truth_and_never_runs_on(sigma_px):
 def test_standard_error_of_one_frame_claims_no_resolution():
     assert standard_error(0.3, 1) == 0.0
     assert standard_error(0.3, 9) == pytest.approx(0.1)
+
+
+def test_at_the_deadline_the_error_now_is_judged_physically():
+    """No time for another step: 0.06 px that the frames do resolve (0.02 px) is accepted if it maps inside
+    the tolerance (0.3 mm normal), refused if not — with the reason in the message."""
+    rule = StopRule(0.03, LIMIT_MM)
+    look = _look(0.06, 0.008, rule)
+    assert rule.decide(look).kind == "continue"
+    v = rule.final(look, "no time for another step")
+    assert v.kind == "converged" and v.reason.startswith("no time for another step")
+    assert rule.final(_look(0.3, 0.008, rule), "no time").kind == "unconverged"  # 1.5 mm normal

@@ -50,6 +50,7 @@ class Belief:
     vision_rate_hz: float
     control: Control
     dt_control: float  # s
+    time_limit_s: float  # the mission's time limit ([run] duration_s): the robot knows its deadline
 
 
 def make_belief(scenario: Scenario, rng: np.random.Generator) -> Belief:
@@ -91,4 +92,5 @@ def make_belief(scenario: Scenario, rng: np.random.Generator) -> Belief:
         vision_rate_hz=scenario.vision.rate_hz,
         control=scenario.control,
         dt_control=1.0 / scenario.control.rate_hz,
+        time_limit_s=scenario.run.duration_s,
     )

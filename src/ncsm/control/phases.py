@@ -39,6 +39,7 @@ SETTLE_S = 0.15  # s the wheels get to come to rest before frames are averaged
 SWEEP_MARGIN = math.radians(1.0)  # rad the sweep keeps from the lower joint limit
 WHEEL_ANGLE_GAIN = 8.0  # 1/s: feedback on the wheel-angle plan during a look-then-move step
 NO_RATES = (0.0, 0.0)
+ENGAGE_RESERVE_S = 8.0  # s kept for the engagement when deciding whether another step fits in the time limit
 
 
 class FrameAverage:
@@ -325,7 +326,12 @@ class Look:
         ctx.record(t, self.label, view, error)
         ctx.last_error = error
         d_theta = ctx.strategy.direction(view)
-        verdict = ctx.stop.decide(Evidence(error, resolution, ctx.correction_mm(view, d_theta)))
+        evidence = Evidence(error, resolution, ctx.correction_mm(view, d_theta))
+        verdict = ctx.stop.decide(evidence)
+        reserve = 2.0 * (t - self.t0) + ENGAGE_RESERVE_S  # another look and move, then the engagement
+        if ctx.probed and verdict.kind == "continue" and t + reserve > ctx.belief.time_limit_s:
+            verdict = ctx.stop.final(evidence, f"no time for another step ({ctx.belief.time_limit_s - t:.1f} s "
+                                               f"left of duration_s, {reserve:.1f} s needed)")
         if not ctx.probed:
             if error < cfg.probe_px or verdict.kind != "continue":
                 return Step(NO_RATES, ProbeReach.start(ctx, t, b))

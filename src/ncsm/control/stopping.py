@@ -17,7 +17,9 @@ refined image Jacobian. The base has converged when
 When the frames resolve or the steps reach only an error larger than that
 tolerance, the base cannot converge and the run ends with status
 ``unconverged`` and a message saying why; so does exhausting
-``max_fine_steps``.
+``max_fine_steps``. When the mission's time limit leaves no room for another
+look-then-move step and the engagement (``final``), the error now is judged
+the same way, at once.
 """
 
 from __future__ import annotations
@@ -93,6 +95,10 @@ class StopRule:
             return self._judge(look, look.error_px, f"no improvement in {self.since_best} steps (best "
                                f"{self.best.error_px:.4f} px, now {look.error_px:.4f} px)")
         return CONTINUE
+
+    def final(self, look: Evidence, why: str) -> Verdict:
+        """The verdict when no further step can be afforded (the deadline): the error now, judged physically."""
+        return self._judge(look, max(look.error_px, look.resolution_px), why)
 
     def _judge(self, look: Evidence, error_px: float, why: str) -> Verdict:
         mm = look.remaining_mm(error_px)
