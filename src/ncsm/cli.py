@@ -1,4 +1,4 @@
-"""Command line: ``ncsm demo`` and ``ncsm run`` (DESIGN.md §3). Parse, load, call, print.
+"""Command line: ``ncsm demo``, ``ncsm run`` and ``ncsm replay`` (DESIGN.md §3). Parse, load, call, print.
 
 Exit status: 0 for a completed run whatever its outcome, 2 for bad input (one
 line naming the field and the problem), 1 for an internal error (the traceback,
@@ -14,11 +14,12 @@ import sys
 import tempfile
 import threading
 import traceback
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
 from ncsm import __version__, jit
 from ncsm.errors import NcsmError, OutputError, ScenarioError, echo, echo_name, one_line
@@ -133,6 +134,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
               "(about 2-3 minutes on 2 CPU cores)", flush=True)
     else:
         print("ncsm demo: default scenario", flush=True)
+    if args.bag:
+        from ncsm.bag.writer import check_bag_path
+
+        check_bag_path(Path(args.bag))
     _note_compile()
     saved: dict[str, tuple] = {}
 
@@ -145,14 +150,25 @@ def _cmd_demo(args: argparse.Namespace) -> int:
                 saved[f"t{t_want:04.1f}"] = frames
         saved["last"] = frames
 
-    result = simulate(sc, on_frame=keep_frames)
-    rec = result_record(result)
+    result, rec = _simulate(sc, args, on_frame=keep_frames)
     _write_outputs(result, rec, out, figures=True)
     if saved:
         _save_frames(saved, [c.name for c in sc.cameras], out / "frames")
     print(_summary(rec, result))
-    print(f"wrote {out}/result.json, top_view.png, camera_space.png, history.png" + (", frames/*.png" if saved else ""))
+    print(f"wrote {out}/result.json, top_view.png, camera_space.png, history.png" + (", frames/*.png" if saved else "")
+          + (f" and the bag {args.bag}" if args.bag else ""))
     return 0
+
+
+def _simulate(sc: Scenario, args: argparse.Namespace,
+              on_frame: Callable[[float, Any], None] | None = None) -> tuple[SimResult, dict]:
+    """The run and its record; also written as a bag when ``--bag`` asks (checked writable before)."""
+    if not args.bag:
+        result = simulate(sc, on_frame=on_frame)
+        return result, result_record(result)
+    from ncsm.bag.writer import run_with_bag  # rosbags only when a bag is asked for
+
+    return run_with_bag(sc, Path(args.bag), args.bag_image_every, on_frame=on_frame)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -163,9 +179,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
         sc = replace(sc, run=replace(sc.run, seed=args.seed))
     if args.out:
         check_writable_directory(Path(args.out))
+    if args.bag:
+        from ncsm.bag.writer import check_bag_path
+
+        check_bag_path(Path(args.bag))
     _note_compile()
-    result = simulate(sc)
-    rec = result_record(result)
+    result, rec = _simulate(sc, args)
     if args.out:
         _write_outputs(result, rec, Path(args.out), figures=True)
     if args.json:
@@ -174,7 +193,37 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(_summary(rec, result))
         if args.out:
             print(f"wrote {args.out}/result.json and figures")
+        if args.bag:
+            print(f"wrote the bag {args.bag}")
     return 0
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from ncsm.bag.replay import replay  # rosbags only when asked for
+
+    sc = load_scenario(args.scenario) if args.scenario else None
+    bag = Path(args.bag)
+    out = Path(args.out) if args.out else bag.with_name(bag.name + "-replay")
+    _note_compile()
+    replay(bag, out, sc)
+    return 0
+
+
+def _add_bag_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--bag", default=None, metavar="DIR",
+                   help="also write the run as a ROS 2 bag (rosbag2, MCAP) into this new directory (docs/bag.md)")
+    p.add_argument("--bag-image-every", type=_non_negative, default=1, metavar="K",
+                   help="rendered mode: put every K-th camera frame into the bag as PNG (0: none; default 1)")
+
+
+def _non_negative(text: str) -> int:
+    try:
+        k = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {echo(text)}") from None
+    if k < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {k}")
+    return k
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -185,13 +234,21 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="ncsm-demo", help="output directory (default: ./ncsm-demo)")
     d.add_argument("--plant", choices=("builtin", "mujoco"), default="builtin",
                    help="mujoco: run on the MuJoCo plant with its rendered frames through the detector")
+    _add_bag_options(d)
     d.set_defaults(func=_cmd_demo)
     r = sub.add_parser("run", help="run one maneuver from a scenario file")
     r.add_argument("scenario", help="scenario TOML file (the empty file is the default scenario)")
     r.add_argument("--seed", type=int, default=None, help="override [run] seed")
     r.add_argument("--json", action="store_true", help="print only the result record as JSON")
     r.add_argument("--out", default=None, help="directory for result.json and figures")
+    _add_bag_options(r)
     r.set_defaults(func=_cmd_run)
+    b = sub.add_parser("replay", help="run the estimator and controller on a logged bag (ours or a robot's)")
+    b.add_argument("bag", help="rosbag2 directory (docs/bag.md lists the topics replay needs)")
+    b.add_argument("--out", default=None, metavar="DIR", help="new directory for the replay's bag (default: BAG-replay)")
+    b.add_argument("--scenario", default=None,
+                   help="the nominal model (scenario TOML) to replay with; default: the one in the bag (/ncsm/run_info)")
+    b.set_defaults(func=_cmd_replay)
     register_experiments(sub)
     return p
 

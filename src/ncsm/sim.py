@@ -140,8 +140,9 @@ class _TickRecorder:
         row[TICK_REF] = theta3_ref
         self.commit(1, wheel_rates)
 
-    def columns(self) -> dict[str, np.ndarray]:
-        r = self._rows[: self.n]
+    def columns(self, start: int = 0) -> dict[str, np.ndarray]:
+        """The rows from ``start`` on, as SimResult's columns (views)."""
+        r = self._rows[start: self.n]
         obs = r[:, TICK_OBS:TICK_OBS + OBS_SIZE]
         return {"t": r[:, TICK_T], "pose": obs[:, OBS_POSE], "wheel_rates": obs[:, OBS_WHEEL_RATES],
                 "wheel_rate_cmd": r[:, TICK_SIZE:], "theta3": obs[:, OBS_THETA3], "theta3_ref": r[:, TICK_REF],
@@ -149,6 +150,9 @@ class _TickRecorder:
 
 
 ControllerInput = tuple[float, Encoders, list[VisualSample]]
+Observer = Callable[[ControllerInput, Command, dict[str, np.ndarray]], None]
+"""Sees a run as it goes (a bag writer): after each controller call, its input, its Command and the control
+ticks recorded since the last call (SimResult's columns, views: copy what is kept). It must not alter them."""
 
 
 class Simulation:
@@ -189,6 +193,10 @@ class Simulation:
     def ticks(self) -> int:
         """Control ticks recorded so far."""
         return self._recorder.n
+
+    def tick_columns(self, start: int) -> dict[str, np.ndarray]:
+        """The control ticks recorded from tick ``start`` on (SimResult's columns; views, valid until the next step)."""
+        return self._recorder.columns(start)
 
     def next_call(self) -> ControllerInput | None:
         """Advance the plant to the next controller call and return (t, encoders, newly delivered samples);
@@ -274,10 +282,12 @@ def simulate(
     controller_factory: ControllerFactory = make_controller,
     progress: Callable[[float], None] | None = None,
     on_frame: Callable[[float, Imager], None] | None = None,
+    observer: Observer | None = None,
 ) -> SimResult:
     """Run one maneuver of ``scenario`` and return its immutable result.
 
-    ``progress(t)`` is called every 100 control ticks; ``on_frame(t, imager)`` after each frame is taken.
+    ``progress(t)`` is called every 100 control ticks; ``on_frame(t, imager)`` after each frame is taken;
+    ``observer`` after each controller call (``Observer``). None of them changes the run.
     A scenario whose true cameras miss B or the arm's trace at the start (``ncsm.feasibility``) ends at once
     with the status "infeasible".
     """
@@ -290,6 +300,7 @@ def simulate(
         return sim.result(belief, INFEASIBLE, view.message, {})
     status, message = "timeout", ""
     next_progress = 100
+    observed = 0  # ticks already shown to the observer
     try:
         while (call := sim.next_call()) is not None:
             t = call[0]
@@ -299,6 +310,9 @@ def simulate(
                 status, message = "aborted", f"estimation failed at t = {t:.3f} s: {e}"
                 break
             sim.apply(cmd)
+            if observer is not None:
+                observer(call, cmd, sim.tick_columns(observed))
+                observed = sim.ticks
             if progress is not None and sim.ticks >= next_progress:
                 progress(t)
                 next_progress += 100
