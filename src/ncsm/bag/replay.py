@@ -79,6 +79,8 @@ def read_bag(path: Path, topics: set[str]) -> tuple[list[ScannedMessage], bool]:
         try:
             with Reader(path) as reader:
                 conns = [c for c in reader.connections if c.topic in topics]
+                if not conns:  # (rosbags reads every connection when given none)
+                    return [], True
                 msgs = [ScannedMessage(c.topic, c.msgtype, ns, bytes(raw)) for c, ns, raw in reader.messages(conns)]
             return msgs, True
         except ReaderError as e:
@@ -258,8 +260,10 @@ def _samples(frames: dict[int, dict[str, tuple[int, object]]], names: tuple[str,
     out = []
     for taken_ns, per_cam in frames.items():
         delivered_ns = max(ns for ns, _ in per_cam.values())
-        cues = np.full((len(names), n_cues, 2), np.nan)
-        target = np.full((len(names), 2), np.nan)
+        # The images as the simulation's imagers lay them out: views of one (J, M + 1, 2) array, cues then B (the
+        # compiled kernels then see the array types they were compiled for).
+        uv = np.full((len(names), n_cues + 1, 2), np.nan)
+        cues, target = uv[:, :n_cues], uv[:, n_cues]
         q = None
         for j, name in enumerate(names):
             if name not in per_cam:
@@ -268,7 +272,7 @@ def _samples(frames: dict[int, dict[str, tuple[int, object]]], names: tuple[str,
             if len(f.cues_uv) != 2 * n_cues:
                 raise BagError(f"{bag}: {camera_topic(name, 'features')} has {len(f.cues_uv) // 2} cues, the scenario's "
                                f"arm has {n_cues}")
-            cues[j] = np.asarray(f.cues_uv, dtype=float).reshape(n_cues, 2)
+            cues[j] = np.reshape(f.cues_uv, (n_cues, 2))
             target[j] = f.target_uv
             q = _positions(f.joint_state, camera_topic(name, "features"), bag) if q is None else q
         t_taken = clock.t(taken_ns)
