@@ -31,7 +31,7 @@ def run(tmp_path_factory):
     """The default scenario written as a bag, with the commands of every controller call."""
     sc = Scenario()
     path = tmp_path_factory.mktemp("bag") / "run"
-    bag = RunBag(path, sc)
+    bag = RunBag(path, sc, image_every=1)
     commands = []
 
     def observe(call, cmd, ticks):

@@ -164,7 +164,7 @@ def _simulate(sc: Scenario, args: argparse.Namespace,
               on_frame: Callable[[float, Any], None] | None = None) -> tuple[SimResult, dict]:
     """The run and its record; also written as a bag when ``--bag`` asks (checked writable before)."""
     if not args.bag:
-        result = simulate(sc, on_frame=on_frame)
+        result = simulate(sc) if on_frame is None else simulate(sc, on_frame=on_frame)
         return result, result_record(result)
     from ncsm.bag.writer import run_with_bag  # rosbags only when a bag is asked for
 
@@ -209,11 +209,15 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+IMAGE_EVERY = 10  # rendered frames kept in a bag by default: 3 Hz of the default 30 (all of them: ~0.9 GB a run)
+
+
 def _add_bag_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bag", default=None, metavar="DIR",
                    help="also write the run as a ROS 2 bag (rosbag2, MCAP) into this new directory (docs/bag.md)")
-    p.add_argument("--bag-image-every", type=_non_negative, default=1, metavar="K",
-                   help="rendered mode: put every K-th camera frame into the bag as PNG (0: none; default 1)")
+    p.add_argument("--bag-image-every", type=_non_negative, default=IMAGE_EVERY, metavar="K",
+                   help=f"rendered mode: put every K-th camera frame into the bag as PNG (1: all, ~0.55 MB a frame; "
+                        f"0: none; default {IMAGE_EVERY})")
 
 
 def _non_negative(text: str) -> int:

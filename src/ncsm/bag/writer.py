@@ -264,7 +264,7 @@ class RunBag:
 
     ``image_every``: in rendered mode, write every k-th frame of each camera as PNG (0: none)."""
 
-    def __init__(self, path: Path, scenario: Scenario, image_every: int = 1) -> None:
+    def __init__(self, path: Path, scenario: Scenario, image_every: int) -> None:
         info = run_info(scenario)
         self._bag = BagFile(path, {"ncsm_version": __version__, "seed": str(scenario.run.seed),
                                    "scenario": json.dumps(info["scenario"])})
@@ -356,7 +356,7 @@ class RunBag:
         return self._log.calls if self._log is not None else 0
 
 
-def run_with_bag(scenario: Scenario, path: Path, image_every: int = 1,
+def run_with_bag(scenario: Scenario, path: Path, image_every: int,
                  on_frame: Callable[[float, Imager], None] | None = None) -> tuple[SimResult, dict]:
     """``simulate(scenario)`` (with ``make_controller``) written to a bag at ``path``; returns the result and its
     record. ``on_frame`` is called too (after the bag's)."""
