@@ -85,6 +85,14 @@ def test_an_independent_reader_decodes_every_message_and_counts_match_the_run(ru
     pose = run["record"]["final_state"]["pose"]
     assert (base.transform.translation.x, base.transform.translation.y) == (pose[0], pose[1])
     assert math.atan2(q.z, q.w) * 2 == pytest.approx(pose[2], abs=1e-12)
+    # ... and the tip through the chain world → base_footprint → arm_link → tip is the record's true tip.
+    from scipy.spatial.transform import Rotation
+
+    p_W = np.zeros(3)
+    for tr in reversed(last.transforms):  # tip in arm_link, then in base_footprint, then in world
+        t, r = tr.transform.translation, tr.transform.rotation
+        p_W = Rotation.from_quat([r.x, r.y, r.z, r.w]).apply(p_W) + np.array([t.x, t.y, t.z])
+    np.testing.assert_allclose(p_W, run["record"]["final_state"]["tip"], atol=1e-12)
     # Features: stamped at capture, logged at delivery (the latency shows), exactly the samples' numbers.
     latency_ns = round(run["scenario"].vision.latency_s * 1e9)
     for (log_ns, f), s in zip(msgs["/camera_left/features"], result.samples, strict=True):
@@ -96,6 +104,17 @@ def test_an_independent_reader_decodes_every_message_and_counts_match_the_run(ru
     true = msgs["/ground_truth/camera_left/camera_info"][0][1].k[0]
     assert true == run["scenario"].cameras[0].focal_px
     assert nominal == run["result"].belief.cameras[0].focal_px != true
+    # /tf_static: the true mounts (the optical axis is the camera's z) and the target's axes (x = n).
+    statics = {tr.child_frame_id: tr.transform for tr in msgs["/tf_static"][0][1].transforms}
+    for cam in run["scenario"].cameras:
+        tr = statics[f"camera_{cam.name}_optical_frame"]
+        q = tr.rotation
+        R = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
+        np.testing.assert_allclose(R, cam.R_KC, atol=1e-12)
+        assert (tr.translation.x, tr.translation.y, tr.translation.z) == tuple(cam.position)
+    q = statics["target"].rotation
+    np.testing.assert_allclose(Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()[:, 0],
+                               run["scenario"].target.frame[0], atol=1e-12)
     info = json.loads(msgs["/ncsm/run_info"][0][1].data)
     assert scenario_from_dict(info["scenario"]) == run["scenario"]
     assert json.loads(msgs["/ncsm/result"][0][1].data)["final_state"] == run["record"]["final_state"]

@@ -24,12 +24,13 @@ import numpy as np
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+from scipy.spatial.transform import Rotation
 
 from ncsm import __version__
 from ncsm.bag.messages import ESTIMATE, FEATURES, TRACE_ERROR, TYPESTORE, Layout, T, header, to_ns
 from ncsm.belief import Belief
 from ncsm.control.interface import Command, Controller
-from ncsm.csm import project, quaternion_from_rotation
+from ncsm.csm import project
 from ncsm.errors import OutputError, echo_name
 from ncsm.kinematics import body_rates
 from ncsm.scenario import Scenario
@@ -127,6 +128,13 @@ def _twist(ns: int, v: float, omega: float):
     vec = T["geometry_msgs/msg/Vector3"]
     return T["geometry_msgs/msg/TwistStamped"](header=header(ns, BASE), twist=T["geometry_msgs/msg/Twist"](
         linear=vec(x=v, y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=omega)))
+
+
+def _quaternion(R: np.ndarray) -> np.ndarray:
+    """(w, x, y, z) of a rotation matrix. scipy's, already imported by ncsm: the first call of
+    ``ncsm.csm.quaternion_from_rotation`` loads its kernel, 0.7 s of every ``ncsm run --bag``."""
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return np.array([w, x, y, z])
 
 
 def _transform(ns: int, parent: str, child: str, p: np.ndarray, q_wxyz: np.ndarray):
@@ -277,11 +285,11 @@ class RunBag:
         bag.write(RUN_INFO, 0, T["std_msgs/msg/String"](data=json.dumps(info)))
         arm = scenario.arm
         statics = [_transform(0, BASE, PIVOT, np.array(arm.pivot), np.array([1.0, 0.0, 0.0, 0.0])),
-                   _transform(0, WORLD, TARGET, scenario.target.B, quaternion_from_rotation(scenario.target.frame.T))]
+                   _transform(0, WORLD, TARGET, scenario.target.B, _quaternion(scenario.target.frame.T))]
         true_cams = tuple(CameraModel.from_config(c) for c in scenario.cameras)
         names = tuple(c.name for c in scenario.cameras)
         for name, cam in zip(names, true_cams, strict=True):
-            statics.append(_transform(0, BASE, optical_frame(name), cam.p_KO, quaternion_from_rotation(cam.R_KC)))
+            statics.append(_transform(0, BASE, optical_frame(name), cam.p_KO, _quaternion(cam.R_KC)))
         bag.write("/tf_static", 0, T["tf2_msgs/msg/TFMessage"](transforms=statics))
         write_camera_infos(bag, names, true_cams, truth=True)
         self._tip = np.array([arm.length, 0.0, 0.0])
