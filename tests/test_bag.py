@@ -263,3 +263,27 @@ def test_fast_layouts_write_the_bytes_rosbags_would():
         v = rng.normal(size=3).tolist()
         msg = build(ns, v)
         assert layout.pack(ns, v) == bytes(TYPESTORE.serialize_cdr(msg, msg.__msgtype__))
+
+
+def test_a_robots_bag_replays_with_its_nominal_model(run, tmp_path):
+    """A bag as a robot would log it: no /ncsm/run_info (so stamps are taken as they are, off the simulation
+    grid), features without the encoder readings (interpolated from /joint_states at the capture stamp)."""
+    from ncsm.bag.replay import read_bag
+
+    topics = {"/joint_states", *(f"/camera_{c}/{leaf}" for c in ("left", "right") for leaf in ("features", "camera_info"))}
+    msgs, _ = read_bag(run["path"], topics)
+    robot = BagFile(tmp_path / "robot", {})
+    for m in msgs:
+        if m.topic.endswith("/features"):
+            f = TYPESTORE.deserialize_cdr(m.data, m.msgtype)
+            empty = T["sensor_msgs/msg/JointState"](header=f.joint_state.header, name=[], position=np.zeros(0),
+                                                    velocity=np.zeros(0), effort=np.zeros(0))
+            f = T[m.msgtype](header=f.header, cues_uv=f.cues_uv, target_uv=f.target_uv, joint_state=empty)
+            robot.write(m.topic, m.log_ns, f)
+        else:
+            robot.write_raw(m.topic, m.msgtype, m.log_ns, m.data)
+    robot.close()
+    rep = replay(tmp_path / "robot", tmp_path / "out", scenario=run["scenario"], say=lambda line: None)
+    assert rep.complete and rep.logged_equal is None  # the robot logged no commands
+    assert rep.status == "engaged"
+    assert rep.t_end == pytest.approx(run["commands"][-1].t, abs=2.0)
