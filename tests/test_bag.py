@@ -287,3 +287,17 @@ def test_a_robots_bag_replays_with_its_nominal_model(run, tmp_path):
     assert rep.complete and rep.logged_equal is None  # the robot logged no commands
     assert rep.status == "engaged"
     assert rep.t_end == pytest.approx(run["commands"][-1].t, abs=2.0)
+
+
+def test_a_run_refused_by_the_simulation_leaves_no_bag(tmp_path, monkeypatch):
+    import ncsm.control
+    from ncsm.bag.writer import run_with_bag
+    from ncsm.errors import ScenarioError
+
+    def refuse(belief):
+        raise ScenarioError("control.base: not available")
+
+    monkeypatch.setattr(ncsm.control, "make_controller", refuse)
+    with pytest.raises(ScenarioError):
+        run_with_bag(Scenario(), tmp_path / "bag", 10)
+    assert not (tmp_path / "bag").exists()

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -383,7 +384,9 @@ def run_with_bag(scenario: Scenario, path: Path, image_every: int,
         result = simulate(scenario, controller_factory=bag.controller_factory(make_controller), on_frame=frame,
                           observer=bag.observe)
     except BaseException:
-        bag.close()
+        bag.close()  # a run stopped midway keeps a valid bag of what it did
+        if not bag.calls:  # refused before it ran (a scenario the simulation rejects): leave nothing behind
+            shutil.rmtree(path)
         raise
     record = result_record(result)
     bag.finish(result, record)
