@@ -352,6 +352,9 @@ class RunBag:
     def finish(self, result: SimResult, record: dict) -> None:
         """The ticks after the last call, the result record on /ncsm/result; then close."""
         cols = {"t": result.t[self._ticks:], "pose": result.pose[self._ticks:], "theta3": result.theta3[self._ticks:]}
+        if not self._ticks and not len(cols["t"]):  # a run that never ticked (infeasible): the robot where it stood
+            final = result.final
+            cols = {"t": np.array([result.time_s]), "pose": final.pose[None], "theta3": np.array([final.theta3])}
         self._write_ticks(cols)
         self._bag.write(RESULT, to_ns(result.time_s), T["std_msgs/msg/String"](data=json.dumps(record)))
         self.close()
