@@ -11,14 +11,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
 from ncsm.control.maneuver import CSMManeuver
+from ncsm.experiments.spec import load_spec, trial_scenarios
 from ncsm.record import result_record
 from ncsm.scenario import Scenario, parse_scenario
 from ncsm.sim import simulate
 
+ROOT = Path(__file__).resolve().parents[1]
 HARSH = parse_scenario("""
 [[camera]]
 name = "left"
@@ -106,3 +109,17 @@ def test_pure_csm_base_never_reads_the_nominal_wheel_radius_or_track():
     assert r == pytest.approx(sc.platform.wheel_radius, rel=0.05), msg
     assert b == pytest.approx(sc.platform.track, rel=0.05), msg
     assert "identify" in [p for _, p in res.phases]
+
+
+def test_a_slow_platform_decides_before_its_deadline():
+    """Trial 655 of scenarios/sweep_platforms.toml (15–20 Hz-class frames, σ ≈ 0.3 px: looks of ≈ 6.7 s) ran
+    into the 60 s limit at 0.05–0.08 px, one look short of the stop rule (the one timeout of the 1000-trial
+    platform studies of servo-trace and csm). Knowing its deadline, the base judges the error physically
+    when no further step fits: measured engaged at 50.05 s, |A − B| 0.309 mm."""
+    spec = load_spec(ROOT / "scenarios" / "sweep_platforms.toml", 656, None, [])
+    ((_, sc),) = list(trial_scenarios(spec, [655]))
+    rec = result_record(simulate(sc))
+    assert rec["status"] == "engaged", rec["message"]
+    e = rec["error_mm"]
+    assert abs(e["normal"]) < 2.0 and abs(e["tangent_h"]) < 0.5 and abs(e["tangent_v"]) < 0.5
+    assert rec["time_s"] < sc.run.duration_s - 5.0
