@@ -168,7 +168,7 @@ def write_camera_infos(bag: BagFile, names: tuple[str, ...], cameras: tuple[Came
 class ControllerLog:
     """Writes each controller call: /joint_states (the encoders it was given), /camera_{name}/features (the
     samples delivered to it), /joint_commands and /cmd_vel (its Command), /phase on a change, and, for a
-    controller with ``diagnostics()``, each new C per camera (/camera_{name}/csm_estimate) and each new
+    controller with ``estimates()`` or ``diagnostics()``, each new C per camera (/camera_{name}/csm_estimate) and each new
     camera-space error (/csm/trace_error). ``record`` returns the new estimates and errors (for printing)."""
 
     def __init__(self, bag: BagFile, belief: Belief, controller: Controller) -> None:
@@ -212,8 +212,9 @@ class ControllerLog:
             bag.write("/phase", ns, T["std_msgs/msg/String"](data=cmd.phase))
         if not samples:  # the controller learns, so estimates and errors change, only from samples
             return [], []
-        diagnostics = getattr(self._controller, "diagnostics", None)
-        d = diagnostics() if diagnostics is not None else {}
+        # ``estimates`` (O(1)) where the controller has it, else the full ``diagnostics`` (rebuilt each call).
+        source = getattr(self._controller, "estimates", None) or getattr(self._controller, "diagnostics", None)
+        d = source() if source is not None else {}
         return self._estimates(ns, d.get("C")), self._errors(d.get("log"))
 
     def _write_sample(self, ns: int, s: VisualSample) -> None:

@@ -90,6 +90,11 @@ class CSMManeuver:
         return Command(t, (float(rates[0]), float(rates[1])), q, v, status=status, phase=self.phase.label,
                        plan=plan, hold_until=self.phase.hold_until(self.ctx, t), message=message)
 
+    def estimates(self) -> dict:
+        """The current C estimates (n_cam, 6) and the camera-space error log (lists, appended to as the
+        maneuver runs: read them, never write) — O(1), for loggers that look after every call."""
+        return {"C": self.ctx.est.C, "log": self.ctx.log}
+
     def diagnostics(self) -> dict:
         """Read-only summaries for figures and records."""
         ctx = self.ctx
