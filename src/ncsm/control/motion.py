@@ -69,7 +69,6 @@ class EstimatedMotion:
     def __init__(self) -> None:
         self._normal = np.zeros((2, 2))  # Σ aᵀa over the rows a = ∂Δp/∂(α, β)
         self._rhs = np.zeros(2)
-        self.moves = 0
         self._alpha = self._beta = float("nan")
 
     @property
@@ -92,7 +91,6 @@ class EstimatedMotion:
         d = (p_after - p_before)[:2]
         self._normal += rows.T @ rows
         self._rhs += rows.T @ d
-        self.moves += 1
         # Solve once both directions are excited (condition of the 2×2 normal matrix).
         if np.linalg.cond(self._normal) < 1e8:
             alpha, beta = (float(v) for v in np.linalg.solve(self._normal, self._rhs))

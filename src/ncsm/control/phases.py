@@ -29,7 +29,7 @@ from ncsm.control.base_geometry import image_jacobian, moved_image, target_point
 from ncsm.control.base_strategies import BaseStrategy, BaseView, saturate
 from ncsm.control.camera_models import CameraSpaceEstimator
 from ncsm.control.motion import EstimatedMotion, MotionModel
-from ncsm.control.refinement import SecantJacobian, SecantStep, combined_noise
+from ncsm.control.refinement import SecantJacobian, SecantStep
 from ncsm.control.stopping import Evidence, StopRule, standard_error
 from ncsm.scenario import Control
 from ncsm.sensors.vision import Encoders, VisualSample
@@ -225,9 +225,10 @@ class SweepBack:
         return math.inf  # decided on samples only
 
 
-def _add_target_frames(frames: FrameAverage, samples: Sequence[VisualSample]) -> None:
+def _add_target_frames(frames: FrameAverage, samples: Sequence[VisualSample], since: float = -math.inf) -> None:
+    """Add B's image from every sample taken at or after ``since`` (s) that saw it in every camera."""
     for s in samples:
-        if s.sees_target:
+        if s.t_taken >= since and s.sees_target:
             frames.add(s.target_uv)
 
 
@@ -300,9 +301,7 @@ class Look:
         return min(max(needed, cfg.average_frames), cfg.max_average_frames)
 
     def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
-        for s in samples:
-            if s.t_taken >= self.t0 + SETTLE_S and s.sees_target:
-                self.frames.add(s.target_uv)
+        _add_target_frames(self.frames, samples, since=self.t0 + SETTLE_S)
         if self.frames.n < self._frames_needed(ctx):
             return Step(NO_RATES, self)
         cfg = ctx.cfg
@@ -356,7 +355,7 @@ class Look:
         if ctx.refinement is None or before is None:
             return False
         step = SecantStep(s=enc.wheel_angles - before.wheel_angles, y=(b - before.b_uv).ravel(),
-                          noise_px=combined_noise(before.standard_error, se))
+                          noise_px=math.hypot(before.standard_error, se))  # of a difference of two means
         return ctx.refinement.update(ctx.model_jacobian(before.p_KB), before.p_KB, step, before.P)
 
     def hold_until(self, ctx: Context, t: float) -> float:
@@ -426,9 +425,7 @@ class IdentifyLook:
         self.frames = FrameAverage()
 
     def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
-        for s in samples:
-            if s.t_taken >= self.t0 + SETTLE_S and s.sees_target:
-                self.frames.add(s.target_uv)
+        _add_target_frames(self.frames, samples, since=self.t0 + SETTLE_S)
         if self.frames.n < ctx.cfg.average_frames:
             return Step(NO_RATES, self)
         p = ctx.est.locate(self.frames.mean)

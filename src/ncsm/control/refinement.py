@@ -35,7 +35,6 @@ may be small:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -101,7 +100,3 @@ class SecantJacobian:
         """‖E‖ (Frobenius, px/rad); 0 before the first update."""
         return 0.0 if self.E is None else float(np.linalg.norm(self.E))
 
-
-def combined_noise(se_before: float, se_after: float) -> float:
-    """Standard error of a difference of two independent averages, px."""
-    return math.hypot(se_before, se_after)
