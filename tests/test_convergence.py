@@ -123,3 +123,19 @@ def test_a_slow_platform_decides_before_its_deadline():
     e = rec["error_mm"]
     assert abs(e["normal"]) < 2.0 and abs(e["tangent_h"]) < 0.5 and abs(e["tangent_v"]) < 0.5
     assert rec["time_s"] < sc.run.duration_s - 5.0
+
+
+@pytest.mark.parametrize("base", ["servo-trace", "servo-horizontal"])
+def test_looks_after_the_probe_judge_the_trace_where_the_tip_will_go(base):
+    """Trial 603 of scenarios/sweep_platforms.toml (cameras 0.18 m apart, σ = 0.23 px) engaged outside
+    Table 1 in both servo studies (|tangent_v| 0.60 / 0.58 mm, |normal| 1.11 / 1.03 mm): the looks after the
+    probe judged δ with C weighted and flattened at the θ3* of the probe, 0.24° from where B had moved, and
+    the trace near B was 0.14 px off (δ read −0.05 / +0.06 px, truly ∓0.19 / ±0.20 px). Each look now
+    re-aims (θ3*, refit, θ3*). Measured: servo-trace |normal| 0.164, |tangent_v| 0.111 mm; servo-horizontal
+    0.117, 0.018 mm. Bound: a third of Table 1 on tangent_v and normal/2 (the old errors were 1.2–2× these)."""
+    spec = load_spec(ROOT / "scenarios" / "sweep_platforms.toml", 604, None, [f"control.base={base!r}"])
+    ((_, sc),) = list(trial_scenarios(spec, [603]))
+    rec = result_record(simulate(sc))
+    assert rec["status"] == "engaged", rec["message"]
+    e = rec["error_mm"]
+    assert abs(e["normal"]) < 0.5 and abs(e["tangent_h"]) < 0.25 and abs(e["tangent_v"]) < 0.25, e

@@ -15,9 +15,13 @@ def _look(error_px: float, se_px: float, rule: StopRule) -> Evidence:
     return Evidence(error_px, rule.resolution(se_px), MM_PER_PX * error_px)
 
 
-def test_below_tolerance_px_converges_whatever_the_noise():
+def test_below_tolerance_px_converges_whatever_the_noise_if_it_maps_under_converged_mm():
+    """0.005 px → 0.025 mm normal: converged at once, however noisy the frames. 0.02 px is below tolerance_px
+    too but maps to 0.1 mm > converged_mm (0.05): the frames (σ 0.001 px) resolve it, so another step."""
     rule = StopRule(0.03, LIMIT_MM)
-    assert rule.decide(_look(0.02, 1.0, rule)).kind == "converged"
+    assert rule.decide(_look(0.005, 1.0, rule)).kind == "converged"
+    rule = StopRule(0.03, LIMIT_MM)
+    assert rule.decide(_look(0.02, 0.001, rule)).kind == "continue"
 
 
 def test_an_error_the_frames_cannot_resolve_converges_if_it_is_physically_small():

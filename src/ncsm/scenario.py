@@ -285,6 +285,12 @@ class Control:
         "from the images, never the nominal ones); or 'open-loop' (a scripted drive that does not aim)",
     )
     arm: Literal["csm"] = fld("csm", "", "arm strategy: pure CSM (estimate C, solve θ3, upgrade the plan on-line)")
+    method: Literal["csm", "calibrated"] = fld(
+        "csm",
+        "",
+        "how the maneuver aims: 'csm' (camera-space models estimated from the arm's samples) or 'calibrated' "
+        "(the baseline that trusts the nominal cameras and arm: triangulated B, nominal inverse kinematics)",
+    )
     rate_hz: float = fld(100.0, "Hz", "control update rate (commands are held between updates)", (1.0, 1000.0))
     speed: float = fld(0.3, "m/s", "cruise speed of the cart", (0.01, 10.0))
     yaw_rate: float = fld(0.5, "rad/s", "largest commanded yaw rate of the cart", (0.01, 20.0))
@@ -305,7 +311,15 @@ class Control:
         4.0, "px", "below this camera-space error the base switches to look-then-move steps", (0.01, 1000.0)
     )
     tolerance_px: float = fld(
-        0.03, "px", "base motion ends when the camera-space error is below this in every camera, whatever the noise",
+        0.03, "px", "base motion ends when the camera-space error is below this in every camera, whatever the noise, "
+        "if it also maps to less than converged_mm",
+        (1e-4, 100.0),
+    )
+    converged_mm: Vec2 = fld(
+        (0.05, 0.05),
+        "mm",
+        "[normal, tangent]: an error below tolerance_px ends the base motion only if it maps (refined Jacobian) to "
+        "less than this: a pixel is worth more millimetres along the cameras' depth",
         (1e-4, 100.0),
     )
     stop_tolerance_mm: Vec2 = fld(

@@ -68,6 +68,8 @@ class Quintic:
         ``min_duration`` and long enough that the peak rate stays below
         ``max_rate`` (a rest-to-rest quintic peaks at 1.875·|Δθ|/T).
         """
+        if t >= self.t0 + self.T and goal == self.goal:
+            return self  # ended on this very goal: a new plan would only chase the end's rounding residue
         q, v, acc = self.evaluate(t)
         remaining = max(self.t0 + self.T - t, 0.0)
         T = max(remaining, min_duration, 1.875 * abs(goal - q) / max_rate + abs(v) / max_rate)

@@ -22,6 +22,9 @@ base moves on it, and turns each phase's answer into a ``Command``.
 4. engage: pure CSM for the arm: θ3* from camera-space coincidence in both
    cameras, a quintic toward it, re-estimation of C with each new sample,
    re-solve, and a smooth upgrade of the plan.
+``[control] method = "calibrated"`` (the baseline, ``ncsm.control.calibrated``) runs the same
+phases with the nominal cameras and arm in place of the estimated C: no sweep and no probe (there is
+nothing to learn), the error is the nominal model's, θ3* its inverse kinematics.
 Ends with status ``engaged`` (the controller's own judgement), ``unconverged``
 (the base cannot meet the stop rule, with why), ``aborted`` or
 ``lost-target``; the simulation's time limit gives ``timeout``.
@@ -35,10 +38,11 @@ import numpy as np
 
 from ncsm.belief import Belief
 from ncsm.control.base_strategies import make_strategy
+from ncsm.control.calibrated import NominalCameraModels
 from ncsm.control.camera_models import CameraSpaceEstimator
 from ncsm.control.interface import Command
 from ncsm.control.motion import EstimatedMotion, NominalMotion
-from ncsm.control.phases import SWEEP_MARGIN, Context, Phase, SweepOut
+from ncsm.control.phases import SWEEP_MARGIN, Approach, Context, IdentifyLook, Phase, SweepOut, identification_moves
 from ncsm.control.refinement import SecantJacobian
 from ncsm.control.stopping import StopRule
 from ncsm.sensors.camera import camera_table
@@ -53,19 +57,27 @@ class CSMManeuver:
         cfg = belief.control
         lo, hi = belief.arm.limits
         rest, sweep_low = hi, lo + SWEEP_MARGIN  # arm "out of the way": raised; the sweep stays off the stop
+        calibrated = cfg.method == "calibrated"
         self.ctx = Context(
             belief=belief,
             strategy=make_strategy(cfg.base, cfg.reduction),
-            est=CameraSpaceEstimator(belief),
+            est=NominalCameraModels(belief) if calibrated else CameraSpaceEstimator(belief),
             cams=camera_table(belief.cameras),
             rest=rest,
             sweep_low=sweep_low,
             arm_plan=Quintic.between(0.0, 0.5 * cfg.sweep_s, rest, 0.0, 0.0, sweep_low),
             motion=EstimatedMotion() if cfg.base == "csm" else NominalMotion(belief.wheel_radius, belief.track),
             refinement=SecantJacobian() if cfg.refine == "secant" else None,
-            stop=StopRule(cfg.tolerance_px, cfg.stop_tolerance_mm),
+            stop=StopRule(cfg.tolerance_px, cfg.stop_tolerance_mm, cfg.converged_mm),
         )
         self.phase: Phase = SweepOut()
+        if calibrated:
+            # The baseline learns nothing from the arm: no sweep and no probe; the arm stays raised and the
+            # base drives from its first frames of B (after learning r, b first if base = "csm").
+            self.ctx.probed = True
+            self.ctx.arm_plan = Quintic.between(0.0, 1.0, rest, 0.0, 0.0, rest)
+            csm_base = isinstance(self.ctx.motion, EstimatedMotion)
+            self.phase = IdentifyLook(0.0, identification_moves(self.ctx)) if csm_base else Approach()
 
     def update(self, t: float, encoders: Encoders, samples: Sequence[VisualSample]) -> Command:
         ctx = self.ctx

@@ -11,6 +11,7 @@ command stays valid without a new sample (``Command.hold_until``).
                                         ↓ (once)
                            ProbeReach → ProbeSweep → ProbeRetract → Look ⇄ Move → Engage
 
+The calibrated baseline (``method = "calibrated"``) starts at Approach and never probes.
 Labels (``Command.phase``, records, plots): sweep, identify, approach, settle
 (a look), step (a move), probe, engage.
 """
@@ -27,6 +28,7 @@ import numpy as np
 from ncsm.belief import Belief
 from ncsm.control.base_geometry import image_jacobian, moved_image, target_point_rates
 from ncsm.control.base_strategies import BaseStrategy, BaseView, saturate
+from ncsm.control.calibrated import NominalCameraModels
 from ncsm.control.camera_models import CameraSpaceEstimator
 from ncsm.control.motion import EstimatedMotion, MotionModel
 from ncsm.control.refinement import SecantJacobian, SecantStep
@@ -39,6 +41,7 @@ SETTLE_S = 0.15  # s the wheels get to come to rest before frames are averaged
 SWEEP_MARGIN = math.radians(1.0)  # rad the sweep keeps from the lower joint limit
 WHEEL_ANGLE_GAIN = 8.0  # 1/s: feedback on the wheel-angle plan during a look-then-move step
 NO_RATES = (0.0, 0.0)
+RESOLVED = 2.0  # a look stops averaging early once its error exceeds this many times its resolution
 ENGAGE_RESERVE_S = 8.0  # s kept for the engagement when deciding whether another step fits in the time limit
 
 
@@ -84,7 +87,7 @@ class Context:
 
     belief: Belief
     strategy: BaseStrategy
-    est: CameraSpaceEstimator
+    est: CameraSpaceEstimator | NominalCameraModels  # CSM's estimated models, or the calibrated baseline's
     cams: np.ndarray  # the nominal cameras' table (``camera_table``), for the image Jacobian
     rest: float  # rad: the arm "out of the way" (raised)
     sweep_low: float  # rad: the sweep's far end, off the hard stop
@@ -132,6 +135,14 @@ class Context:
         if theta_terminal is None and self.p_KB is not None:
             theta_terminal = self.est.theta3_for_height(self.p_KB[2])
         self.est.fit(theta_terminal)
+
+    def aim(self, b: np.ndarray) -> None:
+        """θ3* for B's image ``b`` (px, per camera), with C re-fitted at it: solve, re-fit weighted and
+        flattened at the new goal, solve again. The fit depends on where it is centred: judged at a goal
+        left over from before the last base steps, the trace near B can be off by a tenth of a pixel."""
+        self.theta3_goal = self.est.solve_joint(b)
+        self.refit()
+        self.theta3_goal = self.est.solve_joint(b)
 
     def compensated_target(self, sample: VisualSample, enc: Encoders) -> np.ndarray:
         """B's image now, from a sample taken ``latency`` ago and the wheel turns since (first order in J)."""
@@ -294,11 +305,21 @@ class Look:
         """Frames to average for this look: few while far, until the standard error is below ``precision_px``
         near the goal (or when the error is within the resolution of fewer frames)."""
         cfg, n = ctx.cfg, self.frames.n
+        # Before the probe a look only chooses between another step and the probe: few frames do.
         near = self.extended or (ctx.last_error is not None and ctx.last_error < 10.0 * cfg.tolerance_px)
-        if n < cfg.average_frames or not near:
+        if n < cfg.average_frames or not (near and ctx.probed):
             return cfg.average_frames
-        needed = math.ceil((self.frames.max_std / cfg.precision_px) ** 2)
-        return min(max(needed, cfg.average_frames), cfg.max_average_frames)
+        needed = min(max(math.ceil((self.frames.max_std / cfg.precision_px) ** 2), cfg.average_frames),
+                     cfg.max_average_frames)
+        if n < needed and not self.extended and self._resolved(ctx):
+            return n  # the error already stands well clear of what these frames resolve: step now
+        return needed
+
+    def _resolved(self, ctx: Context) -> bool:
+        """Whether B's image so far puts the error above ``RESOLVED`` times this look's resolution: the
+        next step's size is then known to within ≈ 1/RESOLVED of itself, and more frames would change little."""
+        error = ctx.strategy.error_px(ctx.view(self.frames.mean))
+        return error >= RESOLVED * ctx.stop.resolution(self.frames.standard_error)
 
     def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
         _add_target_frames(self.frames, samples, since=self.t0 + SETTLE_S)
@@ -307,11 +328,14 @@ class Look:
         cfg = ctx.cfg
         b = self.frames.mean
         se = self.frames.standard_error
-        ctx.refit()
+        if ctx.probed:
+            ctx.aim(b)  # the goal follows B as the base steps: the fit is centred where the tip will go
+        else:
+            ctx.refit()
         view = ctx.view(b)
         error = ctx.strategy.error_px(view)
         resolution = ctx.stop.resolution(se)
-        if error <= resolution and not self.extended:
+        if ctx.probed and error <= resolution and not self.extended:
             # Not resolvable with these frames; if more would resolve finer, average on before judging.
             self.extended = True
             if self._frames_needed(ctx) > self.frames.n:
@@ -532,9 +556,7 @@ class Engage:
     @classmethod
     def start(cls, ctx: Context, t: float) -> Engage:
         assert ctx.b_avg is not None
-        ctx.theta3_goal = ctx.est.solve_joint(ctx.b_avg)
-        ctx.refit()
-        ctx.theta3_goal = ctx.est.solve_joint(ctx.b_avg)
+        ctx.aim(ctx.b_avg)
         ctx.arm_plan = ctx.arm_plan.replan(t, ctx.theta3_goal, 0.5, ctx.cfg.arm_rate)
         return cls()
 

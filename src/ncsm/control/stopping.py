@@ -8,7 +8,9 @@ displacement (B's displacement in K, x ≈ along the target normal at the goal,
 y ≈ across it, mm) that the strategy's correction would produce, through the
 refined image Jacobian. The base has converged when
 
-* e is below ``tolerance_px`` (small enough whatever the noise), or
+* e is below ``tolerance_px`` and maps to less than ``converged_mm`` (small
+  enough whatever the noise: along the cameras' depth a pixel is worth several
+  times more millimetres than across it), or
 * e is below what the frames can resolve, or further steps stopped improving
   it (the best error did not fall by ``improvement`` over ``stall_looks``
   looks), *and* the error that remains now maps to less than
@@ -59,10 +61,12 @@ CONTINUE = Verdict("continue", "")
 class StopRule:
     """The base's stop criterion, with its memory of the looks since it was last reset."""
 
-    def __init__(self, tolerance_px: float, stop_tolerance_mm: tuple[float, float], z_sigma: float = 2.5,
-                 stall_looks: int = 2, improvement: float = 0.8) -> None:
+    def __init__(self, tolerance_px: float, stop_tolerance_mm: tuple[float, float],
+                 converged_mm: tuple[float, float] = (0.05, 0.05), z_sigma: float = 2.5, stall_looks: int = 2,
+                 improvement: float = 0.8) -> None:
         self.tolerance_px = tolerance_px
         self.limit_mm = np.array(stop_tolerance_mm, dtype=float)
+        self.converged_mm = np.array(converged_mm, dtype=float)
         self.z_sigma = z_sigma
         self.stall_looks = stall_looks
         self.improvement = improvement
@@ -86,7 +90,10 @@ class StopRule:
             if look.error_px < self.best.error_px:
                 self.best = look  # a small improvement: keep the better look, the stall count runs on
         if look.error_px < self.tolerance_px:
-            return Verdict("converged", f"camera-space error {look.error_px:.4f} px < tolerance_px")
+            mm = look.remaining_mm(look.error_px)
+            if bool(np.all(mm <= self.converged_mm)):
+                return Verdict("converged", f"camera-space error {look.error_px:.4f} px < tolerance_px, "
+                                            f"{_shown(mm)} <= converged_mm")
         if look.error_px <= look.resolution_px:
             return self._judge(look, max(look.error_px, look.resolution_px),
                                f"error {look.error_px:.4f} px within the frames' resolution {look.resolution_px:.4f} px")
@@ -102,11 +109,15 @@ class StopRule:
 
     def _judge(self, look: Evidence, error_px: float, why: str) -> Verdict:
         mm = look.remaining_mm(error_px)
-        shown = f"{mm[0]:.3f} / {mm[1]:.3f} mm (normal / tangent)"
+        shown = _shown(mm)
         limit = f"{self.limit_mm[0]:g} / {self.limit_mm[1]:g} mm"
         if bool(np.all(mm <= self.limit_mm)):
             return Verdict("converged", f"{why}; maps to {shown} <= stop_tolerance_mm {limit}")
         return Verdict("unconverged", f"{why}, but that maps to {shown} > stop_tolerance_mm {limit}")
+
+
+def _shown(mm: np.ndarray) -> str:
+    return f"{mm[0]:.3f} / {mm[1]:.3f} mm (normal / tangent)"
 
 
 def standard_error(max_std_px: float, n: int) -> float:
