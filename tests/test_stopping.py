@@ -35,8 +35,9 @@ def test_an_error_the_frames_cannot_resolve_converges_if_it_is_physically_small(
     assert "resolution" in v.reason and "stop_tolerance_mm" in v.reason
 
 
-def test_a_resolvable_error_continues_then_a_stall_ends_the_steps():
-    """Resolvable errors that stop falling by 20 % end after stall_looks looks, judged at the best look."""
+def test_a_resolvable_error_continues_then_a_stall_ends_the_steps_if_physically_small():
+    """Resolvable errors that stop falling by 20 % end after stall_looks looks, judged where the cart is now;
+    a stall that is physically too large is not the end: the steps go on, with a fresh stall count."""
     rule = StopRule(0.03, LIMIT_MM, stall_looks=2)
     assert rule.decide(_look(1.0, 0.01, rule)).kind == "continue"
     assert rule.decide(_look(0.1, 0.01, rule)).kind == "continue"  # improved: the stall count restarts
@@ -44,13 +45,12 @@ def test_a_resolvable_error_continues_then_a_stall_ends_the_steps():
     v = rule.decide(_look(0.11, 0.01, rule))
     assert v.kind == "converged" and "no improvement in 2 steps (best 0.1000 px, now 0.1100 px)" in v.reason
     rule = StopRule(0.03, LIMIT_MM, stall_looks=2)
-    for e in (1.0, 0.3, 0.29, 0.31):  # now 0.31 px → 1.55 mm normal
-        v = rule.decide(_look(e, 0.01, rule))
-    assert v.kind == "unconverged"
+    verdicts = [rule.decide(_look(e, 0.01, rule)).kind for e in (1.0, 0.3, 0.29, 0.31, 0.30, 0.12, 0.13, 0.125)]
+    assert verdicts == ["continue"] * 7 + ["converged"]  # stalled at 0.31 px (1.55 mm): on; at 0.125 px: done
     rule = StopRule(0.03, LIMIT_MM, stall_looks=2)
     for e in (1.0, 0.1, 0.15, 0.25):  # best 0.1 px would pass, but the cart is now at 0.25 px (1.25 mm)
         v = rule.decide(_look(e, 0.01, rule))
-    assert v.kind == "unconverged"
+    assert v.kind == "continue" and rule.since_best == 0
 
 
 def test_reset_forgets_the_history():

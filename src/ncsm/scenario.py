@@ -285,11 +285,21 @@ class Control:
         "from the images, never the nominal ones); or 'open-loop' (a scripted drive that does not aim)",
     )
     arm: Literal["csm"] = fld("csm", "", "arm strategy: pure CSM (estimate C, solve θ3, upgrade the plan on-line)")
-    method: Literal["csm", "calibrated"] = fld(
+    method: Literal["csm", "calibrated", "ibvs"] = fld(
         "csm",
         "",
-        "how the maneuver aims: 'csm' (camera-space models estimated from the arm's samples) or 'calibrated' "
-        "(the baseline that trusts the nominal cameras and arm: triangulated B, nominal inverse kinematics)",
+        "how the maneuver aims: 'csm' (camera-space models estimated from the arm's samples); the baselines "
+        "'calibrated' (trusts the nominal cameras and arm: triangulated B, nominal inverse kinematics) and 'ibvs' "
+        "(image-based visual servoing of tip and B, interaction matrix from the nominal model)",
+    )
+    ibvs_gain: Vec3 = fld(
+        (0.5, 2.0, 1.0),
+        "1/s, 1/s, 1/(s·px)",
+        "ibvs: adaptive gain λ(‖e‖) [λ(0), λ(∞), |λ'(0)|] (ViSP's form): high far from the goal, low near it",
+        (0.0, 100.0),
+    )
+    ibvs_fine_px: float = fld(
+        1.0, "px", "ibvs: below this |e| in every camera the continuous servo becomes look-then-move", (0.001, 1000.0)
     )
     rate_hz: float = fld(100.0, "Hz", "control update rate (commands are held between updates)", (1.0, 1000.0))
     speed: float = fld(0.3, "m/s", "cruise speed of the cart", (0.01, 10.0))

@@ -40,6 +40,7 @@ from ncsm.belief import Belief
 from ncsm.control.base_strategies import make_strategy
 from ncsm.control.calibrated import NominalCameraModels
 from ncsm.control.camera_models import CameraSpaceEstimator
+from ncsm.control.ibvs import IBVSReach
 from ncsm.control.interface import Command
 from ncsm.control.motion import EstimatedMotion, NominalMotion
 from ncsm.control.phases import SWEEP_MARGIN, Approach, Context, IdentifyLook, Phase, SweepOut, identification_moves
@@ -57,7 +58,7 @@ class CSMManeuver:
         cfg = belief.control
         lo, hi = belief.arm.limits
         rest, sweep_low = hi, lo + SWEEP_MARGIN  # arm "out of the way": raised; the sweep stays off the stop
-        calibrated = cfg.method == "calibrated"
+        calibrated = cfg.method != "csm"  # both baselines see through the nominal cameras and arm
         self.ctx = Context(
             belief=belief,
             strategy=make_strategy(cfg.base, cfg.reduction),
@@ -76,8 +77,9 @@ class CSMManeuver:
             # base drives from its first frames of B (after learning r, b first if base = "csm").
             self.ctx.probed = True
             self.ctx.arm_plan = Quintic.between(0.0, 1.0, rest, 0.0, 0.0, rest)
+            approach = Approach(IBVSReach.start if cfg.method == "ibvs" else None)
             csm_base = isinstance(self.ctx.motion, EstimatedMotion)
-            self.phase = IdentifyLook(0.0, identification_moves(self.ctx)) if csm_base else Approach()
+            self.phase = IdentifyLook(0.0, identification_moves(self.ctx), then=approach) if csm_base else approach
 
     def update(self, t: float, encoders: Encoders, samples: Sequence[VisualSample]) -> Command:
         ctx = self.ctx

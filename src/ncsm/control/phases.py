@@ -102,7 +102,7 @@ class Context:
     b_avg: np.ndarray | None = None  # the last look's averaged image of B (n_cam, 2), px
     last_error: float | None = None  # the last look's error, px
     steps: int = 0  # look-then-move steps taken
-    step_scale: float = 1.0  # fraction of the strategy's Δθ a move executes (halved after a step overshot)
+    step_scale: float = 1.0  # fraction of the strategy's Δθ a move executes (``next_step_scale``)
     probed: bool = False  # the terminal probe has been done (drives when the stop rule may engage)
     log: dict[str, list] = field(default_factory=lambda: {"t": [], "error_px": [], "delta": [], "phase": []})
 
@@ -123,10 +123,11 @@ class Context:
         m = self.motion
         return BaseView(b_uv, closest, delta, theta, row, J, p_KB, self.est.reach(p_KB), m.r, m.b)
 
-    def record(self, t: float, label: str, view: BaseView, error_px: float) -> None:
+    def record(self, t: float, label: str, delta: np.ndarray, error_px: float) -> None:
+        """Log one evaluation: the per-camera errors (px: δ, or IBVS's |e|) and the strategy's error."""
         self.log["t"].append(t)
         self.log["error_px"].append(error_px)
-        self.log["delta"].append(view.delta)
+        self.log["delta"].append(delta)
         self.log["phase"].append(label)
 
     def refit(self) -> None:
@@ -252,8 +253,9 @@ class Approach:
 
     label, needs_target = "approach", True
 
-    def __init__(self) -> None:
+    def __init__(self, then: Callable[[Context, float], Phase] | None = None) -> None:
         self.rates = np.zeros(2)
+        self.then = then  # what follows below fine_px (default: a look; IBVS: its own servo)
 
     def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
         if ctx.latest is None or not samples:
@@ -261,9 +263,9 @@ class Approach:
         view = ctx.view(ctx.compensated_target(ctx.latest, enc))
         ctx.p_KB = view.p_KB
         error = ctx.strategy.error_px(view)
-        ctx.record(t, self.label, view, error)
+        ctx.record(t, self.label, view.delta, error)
         if error < ctx.cfg.fine_px:
-            return Step(NO_RATES, Look(t))
+            return Step(NO_RATES, Look(t) if self.then is None else self.then(ctx, t))
         m = ctx.motion
         self.rates = saturate(ctx.cfg.gain * ctx.strategy.direction(view), m.r, m.b, ctx.cfg.speed,
                               ctx.cfg.yaw_rate)
@@ -286,6 +288,19 @@ class Before:
     P: np.ndarray  # the strategy's projection of image changes (``BaseStrategy.projection``)
     wheel_angles: np.ndarray  # (2,) encoders at the start of the move, rad
     error_px: float
+    delta: np.ndarray  # (n_cam,) the signed per-camera errors (δ), px
+
+
+def next_step_scale(scale: float, before: np.ndarray, now: np.ndarray) -> float:
+    """The fraction of the strategy's Δθ the next move executes, from what the last one (at ``scale``) did to
+    the signed errors: ρ = now·before/|before|² is the part of the error it left along its direction
+    (negative after an overshoot), so s/(1 − ρ) would have removed it exactly (a secant along the step,
+    which the Jacobian's refinement refuses when the step is small against the noise). Halved when the
+    step did not help (ρ ≥ 1); within [0.25, 1]."""
+    rho = float(now @ before) / max(float(before @ before), 1e-300)
+    if rho >= 1.0:
+        return max(0.25, 0.5 * scale)
+    return min(1.0, max(0.25, scale / (1.0 - rho)))
 
 
 class Look:
@@ -346,7 +361,7 @@ class Look:
             ctx.motion.add(enc.wheel_angles - self.before.wheel_angles, self.before.p_KB, view.p_KB)
         if self._learn(ctx, b, se, enc):
             view = ctx.view(b)  # the refined J changed: the strategy's correction with it
-        ctx.record(t, self.label, view, error)
+        ctx.record(t, self.label, view.delta, error)
         ctx.last_error = error
         d_theta = ctx.strategy.direction(view)
         evidence = Evidence(error, resolution, ctx.correction_mm(view, d_theta))
@@ -366,10 +381,10 @@ class Look:
             return Step(NO_RATES, self, "unconverged",
                         f"{cfg.max_fine_steps} look-then-move steps (max_fine_steps) left {error:.4f} px")
         ctx.steps += 1
-        # A step that made the error worse overshot: halve the next one (back to full steps as they improve).
-        worse = self.before is not None and error > self.before.error_px
-        ctx.step_scale = max(0.25, 0.5 * ctx.step_scale) if worse else min(1.0, 2.0 * ctx.step_scale)
-        before = Before(b, se, view.p_KB, ctx.strategy.projection(view), enc.wheel_angles.copy(), error)
+        if self.before is not None:
+            ctx.step_scale = next_step_scale(ctx.step_scale, self.before.delta, view.delta)
+        before = Before(b, se, view.p_KB, ctx.strategy.projection(view), enc.wheel_angles.copy(), error,
+                        view.delta.copy())
         move = Move.start(ctx, t, enc, ctx.step_scale * d_theta, lambda t_end: Look(t_end, before))
         return move.update(ctx, t, enc, samples)
 
@@ -403,10 +418,16 @@ class Move:
         """The move Δθ (rad) from the encoders now; duration T (s), by default from the speed limit (a
         quintic's peak rate is 1.875·Δθ/T) through the motion model's wheel radius."""
         if T is None:
-            v_max = ctx.cfg.speed / ctx.motion.r
-            T = max(0.4, 1.875 * float(np.max(np.abs(d_theta))) / (0.25 * v_max))
+            T = cls.duration(ctx, d_theta)
         th = enc.wheel_angles
         return cls(tuple(Quintic.between(t, T, th[i], 0.0, 0.0, th[i] + d_theta[i]) for i in range(2)), then, label)
+
+    @staticmethod
+    def duration(ctx: Context, d_theta: np.ndarray) -> float:
+        """The move's duration (s) from the speed limit (a rest-to-rest quintic peaks at 1.875·Δθ/T) through
+        the motion model's wheel radius; at least 0.4 s."""
+        v_max = ctx.cfg.speed / ctx.motion.r
+        return max(0.4, 1.875 * float(np.max(np.abs(d_theta))) / (0.25 * v_max))
 
     def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
         rates = np.empty(2)
@@ -441,9 +462,10 @@ class IdentifyLook:
     label, needs_target = "identify", True
 
     def __init__(self, t: float, moves: list[np.ndarray], wheel_angles: np.ndarray | None = None,
-                 p_before: np.ndarray | None = None) -> None:
+                 p_before: np.ndarray | None = None, then: Approach | None = None) -> None:
         self.t0 = t
         self.moves = moves
+        self.then = then  # the approach that follows (default: the CSM maneuver's)
         self.wheel_angles = wheel_angles  # encoders at the start of the last move
         self.p_before = p_before  # B's position in K before it
         self.frames = FrameAverage()
@@ -460,11 +482,11 @@ class IdentifyLook:
         if not self.moves:
             if not ctx.motion.known:
                 return Step(NO_RATES, self, "aborted", f"identification moves left r, b undetermined at t = {t:.2f} s")
-            return Step(NO_RATES, Approach())
+            return Step(NO_RATES, self.then or Approach())
         first, rest = self.moves[0], self.moves[1:]
         start = enc.wheel_angles.copy()
-        move = Move.start(ctx, t, enc, first, lambda t_end: IdentifyLook(t_end, rest, start, p), T=IDENTIFY_MOVE_S,
-                          label=self.label)
+        move = Move.start(ctx, t, enc, first, lambda t_end: IdentifyLook(t_end, rest, start, p, self.then),
+                          T=IDENTIFY_MOVE_S, label=self.label)
         return move.update(ctx, t, enc, samples)
 
     def hold_until(self, ctx: Context, t: float) -> float:

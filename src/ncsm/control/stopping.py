@@ -16,10 +16,11 @@ refined image Jacobian. The base has converged when
   looks), *and* the error that remains now maps to less than
   ``stop_tolerance_mm`` (normal, tangent).
 
-When the frames resolve or the steps reach only an error larger than that
-tolerance, the base cannot converge and the run ends with status
-``unconverged`` and a message saying why; so does exhausting
-``max_fine_steps``. When the mission's time limit leaves no room for another
+When the frames cannot resolve an error larger than that tolerance, the base
+cannot converge and the run ends with status ``unconverged`` and a message
+saying why. A stall above it is not the end: the steps go on (their size
+adapted by the maneuver) until ``max_fine_steps`` is exhausted, which also
+ends ``unconverged``. When the mission's time limit leaves no room for another
 look-then-move step and the engagement (``final``), the error now is judged
 the same way, at once.
 """
@@ -99,8 +100,11 @@ class StopRule:
                                f"error {look.error_px:.4f} px within the frames' resolution {look.resolution_px:.4f} px")
         if self.since_best >= self.stall_looks:
             # Judged where the cart is now, not at the best look: a stall may have left it worse off.
-            return self._judge(look, look.error_px, f"no improvement in {self.since_best} steps (best "
-                               f"{self.best.error_px:.4f} px, now {look.error_px:.4f} px)")
+            verdict = self._judge(look, look.error_px, f"no improvement in {self.since_best} steps (best "
+                                  f"{self.best.error_px:.4f} px, now {look.error_px:.4f} px)")
+            if verdict.kind == "converged":
+                return verdict
+            self.since_best = 0  # not good enough yet: more steps (bounded by max_fine_steps and the deadline)
         return CONTINUE
 
     def final(self, look: Evidence, why: str) -> Verdict:
