@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ncsm.control.phases import next_step_scale
 from ncsm.control.stopping import Evidence, StopRule, standard_error
 
 LIMIT_MM = (1.0, 0.25)
@@ -100,3 +101,16 @@ def test_at_the_deadline_the_error_now_is_judged_physically():
     v = rule.final(look, "no time for another step")
     assert v.kind == "converged" and v.reason.startswith("no time for another step")
     assert rule.final(_look(0.3, 0.008, rule), "no time").kind == "unconverged"  # 1.5 mm normal
+
+
+def test_the_next_step_is_the_one_that_would_have_removed_the_last_steps_error():
+    """A step at scale 1 that overshot to −77 % of the error (ρ = −0.77) → 1/1.77; one that left 10 % → full
+    again (1/0.9 clipped to 1); one that made things worse along the same direction → halved; bounds [0.25, 1]."""
+    before = np.array([0.3, -0.2])
+    assert next_step_scale(1.0, before, -0.77 * before) == pytest.approx(1.0 / 1.77)
+    assert next_step_scale(0.5, before, 0.1 * before) == pytest.approx(0.5 / 0.9)
+    assert next_step_scale(1.0, before, 0.1 * before) == 1.0
+    assert next_step_scale(0.4, before, 1.5 * before) == pytest.approx(0.25)
+    assert next_step_scale(1.0, before, -9.0 * before) == 0.25
+    # an error orthogonal to the last one: that step removed all of its own direction (ρ = 0), scale unchanged
+    assert next_step_scale(0.6, before, np.array([0.2, 0.3])) == pytest.approx(0.6)

@@ -29,8 +29,12 @@ in practice:
   targets' rows): a coarse approach with the nominal model first (the
   calibrated baseline's ``Approach``), then the arm is raised to just above
   the nominal θ3* (``probe_deg[1]`` beside it) before servoing;
-* the arm can hide B near closure: B's last image, moved by odometry, stands
-  in for ``lost_frames`` frames;
+* the arm can hide B near closure: B's last image stands in; while B is
+  hidden the wheels stop (the remembered image is exact while the cart
+  stands) and the arm alone servos; a look-then-move step of the wheels moves
+  the remembered image by odometry. In rendered frames the cues' blobs hide B
+  from the moment the tip is beside it, so the base cannot finish aligning and
+  the run ends in ``timeout`` (docs/baselines.md);
 * noise: a continuous servo never reads an error below the frames' scatter,
   so below ``ibvs_fine_px`` it becomes look-then-move (averaged e, full steps
   −L⁺ē) with the maneuver's stop rule.
@@ -88,25 +92,27 @@ def adaptive_gain(error_px: float, gain: tuple[float, float, float]) -> float:
 
 
 class Features:
-    """The IBVS features of one frame, with B's last image standing in (moved by odometry) while the arm
-    hides it. ``error`` is e = s_tip − s_B (n_cam, 2) px, None when the tip is not measurable."""
+    """The IBVS features of each frame, with B's last image standing in (moved by odometry when the wheels
+    turn) while the arm hides it. ``error`` is e = s_tip − s_B (n_cam, 2) px, None when the tip is not
+    measurable. Starts from the last sample that saw B."""
 
-    def __init__(self) -> None:
-        self.b_uv: np.ndarray | None = None  # B's image (n_cam, 2) px, as of ``wheels``
-        self.wheels: np.ndarray | None = None
+    def __init__(self, ctx: Context, enc: Encoders) -> None:
+        assert ctx.latest is not None
+        self.b_uv = ctx.compensated_target(ctx.latest, enc)  # B's image (n_cam, 2) px, as of ``wheels``
+        self.wheels = enc.wheel_angles.copy()
         self.hidden = 0  # consecutive frames B was not seen in every camera
 
     def error(self, ctx: Context, sample: VisualSample, enc: Encoders) -> np.ndarray | None:
         if sample.sees_target:
             self.b_uv, self.wheels, self.hidden = ctx.compensated_target(sample, enc), enc.wheel_angles.copy(), 0
-        elif self.b_uv is not None and self.wheels is not None:
+        else:
             self.hidden += 1
             d1, d2 = (enc.wheel_angles - self.wheels).tolist()
             if d1 or d2:
                 m = ctx.motion
                 self.b_uv = moved_image(ctx.cams, self.b_uv, ctx.est.locate(self.b_uv), d1, d2, m.r, m.b)
                 self.wheels = enc.wheel_angles.copy()
-        if self.b_uv is None or not np.all(np.isfinite(sample.cues_uv)):
+        if not np.all(np.isfinite(sample.cues_uv)):
             return None
         arm, theta3 = ctx.belief.arm, sample.encoders.theta3
         return tip_images(ctx.belief.cameras, sample.cues_uv, arm.cues(theta3), arm.tip(theta3)) - self.b_uv
@@ -149,7 +155,7 @@ class IBVSReach:
     def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
         if not ctx.arm_plan.done(t) or not samples:
             return Step(NO_RATES, self)
-        return Step(NO_RATES, IBVSServo())
+        return Step(NO_RATES, IBVSServo(Features(ctx, enc)))
 
     def hold_until(self, ctx: Context, t: float) -> float:
         return ctx.arm_plan.t0 + ctx.arm_plan.T if not ctx.arm_plan.done(t) else -math.inf
@@ -159,10 +165,10 @@ class IBVSServo:
     """Continuous IBVS of the cart and the arm together, q̇ = −λ(‖e‖) L⁺ e at every frame (wheel rates
     saturated like the approach's, the arm's rate to ``arm_rate``); below ``ibvs_fine_px`` look-then-move."""
 
-    label, needs_target = "ibvs", False  # the arm may hide B: ``Features`` bridges it, bounded below
+    label, needs_target = "ibvs", False  # the arm may hide B: ``Features`` remembers it
 
-    def __init__(self) -> None:
-        self.features = Features()
+    def __init__(self, features: Features) -> None:
+        self.features = features
         self.rates = np.zeros(2)
         self.tipless = 0  # consecutive frames without every cue of the tip in every camera
 
@@ -171,8 +177,6 @@ class IBVSServo:
         if not samples:
             return Step(self.rates, self)
         e = self.features.error(ctx, samples[-1], enc)
-        if self.features.hidden >= cfg.lost_frames:
-            return Step(NO_RATES, self, "lost-target", f"B hidden for {self.features.hidden} frames while servoing")
         if e is None:  # the tip's cues are not all in view: stand and wait for them (bounded)
             self.tipless += 1
             self.rates = np.zeros(2)
@@ -180,16 +184,21 @@ class IBVSServo:
                 return Step(NO_RATES, self, "lost-target", f"the tip's cues not in every camera for {self.tipless} frames")
             return Step(self.rates, self)
         self.tipless = 0
-        assert self.features.b_uv is not None
         error = float(np.max(np.hypot(e[:, 0], e[:, 1])))
         ctx.record(t, self.label, np.hypot(e[:, 0], e[:, 1]), error)
         if error < cfg.ibvs_fine_px:
             self.rates = np.zeros(2)
             ctx.arm_plan = ctx.arm_plan.replan(t, enc.theta3, 0.2, cfg.arm_rate)
-            return Step(NO_RATES, IBVSLook(t))
+            return Step(NO_RATES, IBVSLook(t, self.features))
         L = _jacobian(ctx, self.features.b_uv, enc.theta3)
-        q_dot = -adaptive_gain(error, cfg.ibvs_gain) * np.linalg.pinv(L) @ e.ravel()
+        gain = adaptive_gain(error, cfg.ibvs_gain)
         m = ctx.motion
+        if self.features.hidden:
+            # B is hidden (the arm near closure): its remembered image is exact only while the cart stands,
+            # so the wheels stop and the arm alone servos, on L's θ3 column.
+            q_dot = np.array([0.0, 0.0, -gain * float(L[:, 2] @ e.ravel()) / float(L[:, 2] @ L[:, 2])])
+        else:
+            q_dot = -gain * np.linalg.pinv(L) @ e.ravel()
         self.rates = saturate(q_dot[:2], m.r, m.b, cfg.speed, cfg.yaw_rate)
         arm_rate = max(-cfg.arm_rate, min(cfg.arm_rate, float(q_dot[2])))
         horizon = 2.0 / ctx.belief.vision_rate_hz  # the arm's reference ramps toward where this rate leads
@@ -208,10 +217,10 @@ class IBVSLook:
 
     label, needs_target = "ibvs", False
 
-    def __init__(self, t: float) -> None:
+    def __init__(self, t: float, features: Features) -> None:
         self.t0 = t
         self.frames = FrameAverage()
-        self.features = Features()
+        self.features = features
 
     def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
         cfg = ctx.cfg
@@ -221,12 +230,9 @@ class IBVSLook:
             e = self.features.error(ctx, s, enc)
             if e is not None and s.t_taken >= max(self.t0, ctx.arm_plan.t0 + ctx.arm_plan.T) + SETTLE_S:
                 self.frames.add(e)
-        if self.features.hidden >= cfg.lost_frames:
-            return Step(NO_RATES, self, "lost-target", f"B hidden for {self.features.hidden} frames in a look")
         n = self.frames.n
         if n < cfg.average_frames or (n < cfg.max_average_frames and self.frames.standard_error > cfg.precision_px):
             return Step(NO_RATES, self)
-        assert self.features.b_uv is not None
         e = self.frames.mean
         error = float(np.max(np.hypot(e[:, 0], e[:, 1])))
         ctx.record(t, self.label, np.hypot(e[:, 0], e[:, 1]), error)
@@ -234,19 +240,18 @@ class IBVSLook:
         dq = -np.linalg.pinv(L) @ e.ravel()
         evidence = Evidence(error, ctx.stop.resolution(self.frames.standard_error),
                             _relative_mm(ctx, self.features.b_uv, dq))
-        verdict = ctx.stop.decide(evidence)
+        verdict = ctx.judge(t, t - self.t0, evidence)
         if verdict.kind == "converged":
             return Step(NO_RATES, self, "engaged")
         if verdict.kind == "unconverged":
             return Step(NO_RATES, self, "unconverged", f"IBVS stopped at t = {t:.2f} s: {verdict.reason}")
-        if ctx.steps >= cfg.max_fine_steps:
-            return Step(NO_RATES, self, "unconverged",
-                        f"{cfg.max_fine_steps} look-then-move steps (max_fine_steps) left {error:.4f} px")
+        if (why := ctx.out_of_steps(error)) is not None:
+            return Step(NO_RATES, self, "unconverged", why)
         ctx.steps += 1
         T = max(Move.duration(ctx, dq[:2]), 1.875 * abs(float(dq[2])) / cfg.arm_rate)
         ctx.arm_plan = Quintic.between(t, T, enc.theta3, 0.0, 0.0, enc.theta3 + float(dq[2]))
-        return Move.start(ctx, t, enc, dq[:2], lambda t_end: IBVSLook(t_end), T=T, label=self.label).update(
-            ctx, t, enc, samples)
+        then = lambda t_end: IBVSLook(t_end, self.features)  # noqa: E731
+        return Move.start(ctx, t, enc, dq[:2], then, T=T, label=self.label).update(ctx, t, enc, samples)
 
     def hold_until(self, ctx: Context, t: float) -> float:
         return math.inf

@@ -11,9 +11,10 @@ command stays valid without a new sample (``Command.hold_until``).
                                         ↓ (once)
                            ProbeReach → ProbeSweep → ProbeRetract → Look ⇄ Move → Engage
 
-The calibrated baseline (``method = "calibrated"``) starts at Approach and never probes.
+The baselines (``ncsm.control.calibrated``, ``ncsm.control.ibvs``) start at Approach and never probe;
+IBVS hands over from the approach to its own phases (IBVSReach → IBVSServo → IBVSLook ⇄ Move).
 Labels (``Command.phase``, records, plots): sweep, identify, approach, settle
-(a look), step (a move), probe, engage.
+(a look), step (a move), probe, engage; ibvs (the IBVS baseline after its approach).
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from ncsm.control.calibrated import NominalCameraModels
 from ncsm.control.camera_models import CameraSpaceEstimator
 from ncsm.control.motion import EstimatedMotion, MotionModel
 from ncsm.control.refinement import SecantJacobian, SecantStep
-from ncsm.control.stopping import Evidence, StopRule, standard_error
+from ncsm.control.stopping import Evidence, StopRule, Verdict, standard_error
 from ncsm.scenario import Control
 from ncsm.sensors.vision import Encoders, VisualSample
 from ncsm.trajectory import Quintic
@@ -136,6 +137,22 @@ class Context:
         if theta_terminal is None and self.p_KB is not None:
             theta_terminal = self.est.theta3_for_height(self.p_KB[2])
         self.est.fit(theta_terminal)
+
+    def judge(self, t: float, look_s: float, evidence: Evidence) -> Verdict:
+        """The stop rule's verdict on a look that took ``look_s`` (s), with the deadline: when another look
+        and move and the engagement would not fit before the time limit, the error now is judged at once."""
+        verdict = self.stop.decide(evidence)
+        reserve = 2.0 * look_s + ENGAGE_RESERVE_S
+        if verdict.kind == "continue" and t + reserve > self.belief.time_limit_s:
+            verdict = self.stop.final(evidence, f"no time for another step ({self.belief.time_limit_s - t:.1f} s "
+                                                f"left of duration_s, {reserve:.1f} s needed)")
+        return verdict
+
+    def out_of_steps(self, error_px: float) -> str | None:
+        """Why no further look-then-move step may be taken (``max_fine_steps`` spent), or None."""
+        if self.steps < self.cfg.max_fine_steps:
+            return None
+        return f"{self.cfg.max_fine_steps} look-then-move steps (max_fine_steps) left {error_px:.4f} px"
 
     def aim(self, b: np.ndarray) -> None:
         """θ3* for B's image ``b`` (px, per camera), with C re-fitted at it: solve, re-fit weighted and
@@ -287,7 +304,6 @@ class Before:
     p_KB: np.ndarray  # B's estimated position in K, m
     P: np.ndarray  # the strategy's projection of image changes (``BaseStrategy.projection``)
     wheel_angles: np.ndarray  # (2,) encoders at the start of the move, rad
-    error_px: float
     delta: np.ndarray  # (n_cam,) the signed per-camera errors (δ), px
 
 
@@ -365,11 +381,7 @@ class Look:
         ctx.last_error = error
         d_theta = ctx.strategy.direction(view)
         evidence = Evidence(error, resolution, ctx.correction_mm(view, d_theta))
-        verdict = ctx.stop.decide(evidence)
-        reserve = 2.0 * (t - self.t0) + ENGAGE_RESERVE_S  # another look and move, then the engagement
-        if ctx.probed and verdict.kind == "continue" and t + reserve > ctx.belief.time_limit_s:
-            verdict = ctx.stop.final(evidence, f"no time for another step ({ctx.belief.time_limit_s - t:.1f} s "
-                                               f"left of duration_s, {reserve:.1f} s needed)")
+        verdict = ctx.judge(t, t - self.t0, evidence) if ctx.probed else ctx.stop.decide(evidence)
         if not ctx.probed:
             if error < cfg.probe_px or verdict.kind != "continue":
                 return Step(NO_RATES, ProbeReach.start(ctx, t, b))
@@ -377,14 +389,12 @@ class Look:
             return Step(NO_RATES, Engage.start(ctx, t))
         elif verdict.kind == "unconverged":
             return Step(NO_RATES, self, "unconverged", f"base stopped at t = {t:.2f} s: {verdict.reason}")
-        if ctx.steps >= cfg.max_fine_steps:
-            return Step(NO_RATES, self, "unconverged",
-                        f"{cfg.max_fine_steps} look-then-move steps (max_fine_steps) left {error:.4f} px")
+        if (why := ctx.out_of_steps(error)) is not None:
+            return Step(NO_RATES, self, "unconverged", why)
         ctx.steps += 1
         if self.before is not None:
             ctx.step_scale = next_step_scale(ctx.step_scale, self.before.delta, view.delta)
-        before = Before(b, se, view.p_KB, ctx.strategy.projection(view), enc.wheel_angles.copy(), error,
-                        view.delta.copy())
+        before = Before(b, se, view.p_KB, ctx.strategy.projection(view), enc.wheel_angles.copy(), view.delta.copy())
         move = Move.start(ctx, t, enc, ctx.step_scale * d_theta, lambda t_end: Look(t_end, before))
         return move.update(ctx, t, enc, samples)
 

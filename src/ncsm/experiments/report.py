@@ -133,13 +133,15 @@ def comparison_markdown(sweeps: Sequence[Sweep]) -> str:
     lines = [
         f"# Monte Carlo sweep report: {len(sweeps)} sweeps compared",
         "",
-        "| sweep | directory | trials finished | base strategy | `--set` | base seed |",
-        "|---|---|---|---|---|---|",
+        "| sweep | directory | trials finished | method | base strategy | `--set` | base seed |",
+        "|---|---|---|---|---|---|---|",
     ]
     for s in sweeps:
         identity = s.data.manifest["identity"]
         overrides = ", ".join(f"`{o}`" for o in s.data.manifest["overrides"]) or "none"
-        lines.append(f"| {s.label} | `{s.directory}` | {state_text(s)} | `{identity['template']['control']['base']}` | "
+        control = identity["template"]["control"]
+        method = control.get("method", "csm")  # stores written before the baselines have no method: csm
+        lines.append(f"| {s.label} | `{s.directory}` | {state_text(s)} | `{method}` | `{control['base']}` | "
                      f"{overrides} | {identity['base_seed']} |")
     if not all(s.complete for s in sweeps):
         lines += ["", "An incomplete sweep resumes when its `ncsm sweep` command is run again; its numbers below are "
