@@ -118,21 +118,22 @@ class Features:
         return tip_images(ctx.belief.cameras, sample.cues_uv, arm.cues(theta3), arm.tip(theta3)) - self.b_uv
 
 
+def _tip_rate(ctx: Context, theta3: float) -> np.ndarray:
+    """∂p_tip/∂θ3 (3,) m/rad of the nominal arm at θ3, in K."""
+    return ctx.belief.arm.length * np.array([-math.sin(theta3), 0.0, math.cos(theta3)])
+
+
 def _jacobian(ctx: Context, b_uv: np.ndarray, theta3: float) -> np.ndarray:
     """L at B's image ``b_uv`` (its nominal triangulation) and the nominal arm at θ3."""
-    arm = ctx.belief.arm
-    dtip = arm.length * np.array([-math.sin(theta3), 0.0, math.cos(theta3)])
     m = ctx.motion
-    return interaction_matrix(ctx.cams, ctx.est.locate(b_uv), arm.tip(theta3), dtip, m.r, m.b)
+    return interaction_matrix(ctx.cams, ctx.est.locate(b_uv), ctx.belief.arm.tip(theta3), _tip_rate(ctx, theta3),
+                              m.r, m.b)
 
 
 def _relative_mm(ctx: Context, b_uv: np.ndarray, dq: np.ndarray) -> np.ndarray:
     """|tip − B displacement| (along x_K, across it) mm that the joint increments dq (rad) would make."""
     m = ctx.motion
-    p_KB = ctx.est.locate(b_uv)
-    theta3 = ctx.arm_plan.goal
-    dtip = ctx.belief.arm.length * np.array([-math.sin(theta3), 0.0, math.cos(theta3)]) * dq[2]
-    d = dtip - target_point_rates(p_KB, m.r, m.b) @ dq[:2]
+    d = _tip_rate(ctx, ctx.arm_plan.goal) * dq[2] - target_point_rates(ctx.est.locate(b_uv), m.r, m.b) @ dq[:2]
     return 1e3 * np.array([abs(d[0]), math.hypot(d[1], d[2])])
 
 
