@@ -48,6 +48,7 @@ def result_record(result: SimResult) -> dict[str, Any]:
             "tangent_v": float(e[2]),
             "norm": float(np.linalg.norm(e)),
         },
+        "penetration_mm": float(result.penetration_mm),
         "time_s": float(result.time_s),
         "samples_used": int(result.diagnostics.get("samples_used", len(result.samples))),
         "final_state": {

@@ -45,6 +45,7 @@ from ncsm.plant.interface import (
     TICK_SIZE,
     TICK_T,
 )
+from ncsm.safety import judge, penetration_mm
 from ncsm.scenario import Scenario
 from ncsm.sensors.vision import Encoders, IdealImager, Imager, VisionSensor, VisualSample
 
@@ -83,6 +84,7 @@ class SimResult:
     samples: tuple[VisualSample, ...]
     final: FinalState
     diagnostics: dict  # whatever the controller reports (read-only use)
+    penetration_mm: float = 0.0  # deepest the true tip went into the target's surface (``ncsm.safety``)
 
 
 def make_imager(scenario: Scenario, plant: Plant, rng: np.random.Generator) -> Imager:
@@ -269,9 +271,12 @@ class Simulation:
         cols = {k: _frozen(v) for k, v in self._recorder.columns().items()}
         final = FinalState(pose=_frozen(plant.pose), wheel_angles=_frozen(plant.wheel_angles),
                            theta3=float(plant.theta3), tip=_frozen(plant.tip))
+        depth = penetration_mm(self.scenario, np.vstack([cols["pose"], final.pose]),
+                               np.append(cols["theta3"], final.theta3))
+        status, message = judge(status, message, depth)
         return SimResult(scenario=self.scenario, belief=belief, status=status, message=message, time_s=self.t,
                          phases=tuple(self.phases), samples=tuple(self.samples), final=final,
-                         diagnostics=diagnostics, **cols)
+                         diagnostics=diagnostics, penetration_mm=depth, **cols)
 
 
 ControllerFactory = Callable[[Belief], Controller]
