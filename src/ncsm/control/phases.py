@@ -43,6 +43,8 @@ SWEEP_MARGIN = math.radians(1.0)  # rad the sweep keeps from the lower joint lim
 WHEEL_ANGLE_GAIN = 8.0  # 1/s: feedback on the wheel-angle plan during a look-then-move step
 NO_RATES = (0.0, 0.0)
 RESOLVED = 2.0  # a look stops averaging early once its error exceeds this many times its resolution
+REST_CLEARANCE_M = 0.02  # m the arm's low rest keeps the tip short of its reach at θ3* (below the pivot)
+PROBE_MARGIN_M = 0.002  # m the probe's tip keeps from the surface beyond the base's remaining error
 ENGAGE_RESERVE_S = 8.0  # s kept for the engagement when deciding whether another step fits in the time limit
 
 
@@ -90,7 +92,7 @@ class Context:
     strategy: BaseStrategy
     est: CameraSpaceEstimator | NominalCameraModels  # CSM's estimated models, or the calibrated baseline's
     cams: np.ndarray  # the nominal cameras' table (``camera_table``), for the image Jacobian
-    rest: float  # rad: the arm "out of the way" (raised)
+    rest: float  # rad: the arm "out of the way" (raised; below θ3* for a B below the pivot: ``stand_aside``)
     sweep_low: float  # rad: the sweep's far end, off the hard stop
     arm_plan: Quintic
     motion: MotionModel  # the wheel radius and track as believed: nominal, or learned (pure CSM)
@@ -105,6 +107,7 @@ class Context:
     steps: int = 0  # look-then-move steps taken
     step_scale: float = 1.0  # fraction of the strategy's Δθ a move executes (``next_step_scale``)
     probed: bool = False  # the terminal probe has been done (drives when the stop rule may engage)
+    aside: bool = False  # the arm's rest has been chosen for B's side of θ3 = 0 (``stand_aside``)
     log: dict[str, list] = field(default_factory=lambda: {"t": [], "error_px": [], "delta": [], "phase": []})
 
     @property
@@ -153,6 +156,23 @@ class Context:
         if self.steps < self.cfg.max_fine_steps:
             return None
         return f"{self.cfg.max_fine_steps} look-then-move steps (max_fine_steps) left {error_px:.4f} px"
+
+    def stand_aside(self, t: float) -> None:
+        """Once B is located (the cart still far): a B below the pivot (θ3* < 0) must be engaged from below,
+        since on the way down from the raised rest the tip passes θ3 = 0, its farthest reach, which at the
+        final pose lies L(1 − cos θ3*) beyond B (2 mm at −5°). The arm's rest becomes ``probe_deg[0]``
+        below the estimated θ3* (more if the tip would stand less than ``REST_CLEARANCE_M`` short of its
+        reach at θ3*: the base's steps are not done), reached now, so the probe, its retraction and the
+        engagement all come from below and the tip's reach only grows toward B."""
+        if self.aside or self.p_KB is None:
+            return
+        self.aside = True
+        goal = self.est.theta3_for_height(float(self.p_KB[2]))
+        if goal < 0.0:
+            below = max(math.radians(self.cfg.probe_deg[0]),
+                        probe_clearance_angle(goal, -1.0, self.belief.arm.length, REST_CLEARANCE_M))
+            self.rest = max(self.sweep_low, goal - below)
+            self.arm_plan = self.arm_plan.replan(t, self.rest, 0.5, self.cfg.arm_rate)
 
     def aim(self, b: np.ndarray) -> None:
         """θ3* for B's image ``b`` (px, per camera), with C re-fitted at it: solve, re-fit weighted and
@@ -279,6 +299,7 @@ class Approach:
             return Step(self.rates, self)
         view = ctx.view(ctx.compensated_target(ctx.latest, enc))
         ctx.p_KB = view.p_KB
+        ctx.stand_aside(t)
         error = ctx.strategy.error_px(view)
         ctx.record(t, self.label, view.delta, error)
         if error < ctx.cfg.fine_px:
@@ -384,7 +405,7 @@ class Look:
         verdict = ctx.judge(t, t - self.t0, evidence) if ctx.probed else ctx.stop.decide(evidence)
         if not ctx.probed:
             if error < cfg.probe_px or verdict.kind != "continue":
-                return Step(NO_RATES, ProbeReach.start(ctx, t, b))
+                return Step(NO_RATES, ProbeReach.start(ctx, t, b, float(evidence.correction_mm[0])))
         elif verdict.kind == "converged":
             return Step(NO_RATES, Engage.start(ctx, t))
         elif verdict.kind == "unconverged":
@@ -506,6 +527,14 @@ class IdentifyLook:
 # ---------------------------------------------------------------- the probe: samples at the terminus
 
 
+def probe_clearance_angle(goal: float, side: float, length: float, clearance_m: float) -> float:
+    """How far (rad) beside θ3* = ``goal`` on ``side`` (+1: above) the tip's reach is ``clearance_m`` short
+    of its reach at θ3*: L(cos θ3* − cos(θ3* + side·Δ)) = clearance, θ3* + side·Δ on that side of θ3 = 0
+    (the tip stops that far from the surface even if the base is that much too close)."""
+    c = math.cos(goal) - clearance_m / length
+    return max(0.0, math.acos(max(-1.0, min(1.0, c))) - side * goal)
+
+
 class ProbeReach:
     """Once, near the goal: the arm moves to just beside the estimated θ3* (pure CSM: samples near the
     terminus get the weight)."""
@@ -516,12 +545,19 @@ class ProbeReach:
         self.last = last  # rad: where the slow pass will end
 
     @classmethod
-    def start(cls, ctx: Context, t: float, b: np.ndarray) -> ProbeReach:
+    def start(cls, ctx: Context, t: float, b: np.ndarray, base_error_mm: float) -> ProbeReach:
+        """The probe toward θ3* from B's image ``b``, while the base may still be ``base_error_mm`` (the last
+        look's correction along x_K) short of or past its goal."""
         goal = ctx.est.solve_joint(b)
         ctx.theta3_goal = goal
-        side = 1.0 if goal >= 0.0 else -1.0  # approach from the side away from θ3 = 0 (the tip's farthest reach)
+        # From the arm's side of θ3* (``stand_aside`` put it below a B below the pivot): the tip never
+        # passes θ3 = 0, its farthest reach, near the surface.
+        side = 1.0 if ctx.rest >= goal else -1.0
+        near, far = (math.radians(d) for d in ctx.cfg.probe_deg[::-1])
+        clearance = 1e-3 * base_error_mm + PROBE_MARGIN_M
+        near = max(near, probe_clearance_angle(goal, side, ctx.belief.arm.length, clearance))
         lo, hi = ctx.belief.arm.limits
-        first, last = (min(max(goal + side * math.radians(d), lo), hi) for d in ctx.cfg.probe_deg)
+        first, last = (min(max(goal + side * d, lo), hi) for d in (max(far, near + math.radians(3.0)), near))
         ctx.arm_plan = ctx.arm_plan.replan(t, first, 0.3, ctx.cfg.arm_rate)
         return cls(last)
 
