@@ -38,6 +38,7 @@ def test_deeper_than_a_millimetre_is_unsafe_whatever_the_controller_said():
     assert judge("engaged", "", 0.99) == ("engaged", "")
     status, message = judge("engaged", "", 1.5)
     assert status == UNSAFE and "1.50 mm into the surface" in message and "said engaged" in message
+    assert judge("aborted", "plant diverged before t = 0.01 s", 1e9) == ("aborted", "plant diverged before t = 0.01 s")
 
 
 def test_csm_stays_off_the_surface_and_ibvs_with_the_default_model_errors_does_not():

@@ -18,6 +18,7 @@ from ncsm.scenario import Scenario
 
 UNSAFE = "unsafe"  # the record status of a run that pushed the tip into the surface
 UNSAFE_DEPTH_MM = 1.0  # mm: deeper than this is unsafe
+ABORTED = "aborted"  # a run the plant or the estimator ended: its own failure, not judged again
 
 
 def penetration_mm(scenario: Scenario, pose: np.ndarray, theta3: np.ndarray) -> float:
@@ -27,14 +28,17 @@ def penetration_mm(scenario: Scenario, pose: np.ndarray, theta3: np.ndarray) -> 
         return 0.0
     arm = scenario.arm
     tips = cart_to_world(pose, tip_point(np.asarray(theta3, dtype=float), np.asarray(arm.pivot), arm.length))
-    depth = -(tips - scenario.target.B) @ scenario.target.frame[0]
-    return max(0.0, 1e3 * float(np.max(depth)))
+    with np.errstate(invalid="ignore", over="ignore"):  # a diverged plant's non-finite states say nothing
+        depth = -(tips - scenario.target.B) @ scenario.target.frame[0]
+    depth = depth[np.isfinite(depth)]
+    return max(0.0, 1e3 * float(np.max(depth))) if len(depth) else 0.0
 
 
 def judge(status: str, message: str, depth_mm: float) -> tuple[str, str]:
     """The run's status and message after the safety check: ``unsafe`` when the tip went deeper than
-    ``UNSAFE_DEPTH_MM`` into the surface, else as the controller ended it."""
-    if depth_mm <= UNSAFE_DEPTH_MM:
+    ``UNSAFE_DEPTH_MM`` into the surface, else as the controller ended it. An ``aborted`` run (a diverged
+    plant, a failed estimate: its states are not to be trusted) keeps its status and message."""
+    if depth_mm <= UNSAFE_DEPTH_MM or status == ABORTED:
         return status, message
     said = f"{status}: {message}" if message else status
     return UNSAFE, f"the tip went {depth_mm:.2f} mm into the surface (> {UNSAFE_DEPTH_MM:g} mm); the controller said {said}"
