@@ -37,6 +37,16 @@ class NominalArm:
         """Nominal cue positions in K (..., M, 3)."""
         return arm_points(theta3, self.pivot, self.cues_L)
 
+    def theta3_for_height(self, z: float) -> float:
+        """Nominal θ3 (rad) whose tip is at height z (m) in K, clipped to the joint limits (inverse kinematics)."""
+        s = (z - self.pivot[2]) / self.length
+        lo, hi = self.limits
+        return min(max(math.asin(min(max(s, -1.0), 1.0)), lo), hi)
+
+    def reach(self, z: float) -> float:
+        """x (m, in K) of the nominal tip when it is at height z (m): the arm plane's reach there."""
+        return float(self.tip(self.theta3_for_height(z))[0])
+
 
 @dataclass(frozen=True)
 class Belief:

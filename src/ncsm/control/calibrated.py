@@ -99,17 +99,7 @@ class NominalCameraModels:
 
     def solve_joint(self, b_uv: np.ndarray) -> float:
         """θ3* by the nominal arm's inverse kinematics at the triangulated B's height."""
-        return self.theta3_for_height(float(self.locate(b_uv)[2]))
-
-    def theta3_for_height(self, z: float) -> float:
-        """Nominal θ3 whose tip is at height z (m), clipped to the joint limits."""
-        s = (z - self.b.arm.pivot[2]) / self.b.arm.length
-        lo, hi = self.limits
-        return min(max(math.asin(min(max(s, -1.0), 1.0)), lo), hi)
-
-    def reach(self, p_KB: np.ndarray) -> float:
-        """x (m, in K) of the nominal tip when it is at B's height."""
-        return float(self.b.arm.tip(self.theta3_for_height(float(p_KB[2])))[0])
+        return self.b.arm.theta3_for_height(float(self.locate(b_uv)[2]))
 
 
 def _nearest_on_polyline(points: np.ndarray, theta: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, float, float]:

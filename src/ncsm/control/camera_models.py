@@ -353,13 +353,3 @@ class CameraSpaceEstimator:
         assert self._traces is not None
         lo, hi = self.limits
         return float(closest(self._traces, lo, hi, np.ascontiguousarray(b_uv - self._principal))[0])
-
-    def theta3_for_height(self, z: float) -> float:
-        """Nominal θ3 whose tip is at height z (m), clipped to the joint limits."""
-        s = (z - self.b.arm.pivot[2]) / self.b.arm.length
-        lo, hi = self.limits
-        return min(max(math.asin(min(max(s, -1.0), 1.0)), lo), hi)
-
-    def reach(self, p_KB: np.ndarray) -> float:
-        """x (m, in K) of the nominal tip when it is at B's estimated height (the arm plane's reach)."""
-        return float(self.tip(self.theta3_for_height(float(p_KB[2])))[0])

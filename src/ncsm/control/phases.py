@@ -125,7 +125,7 @@ class Context:
         if self.refinement is not None:
             J = self.refinement.jacobian(J, p_KB)
         m = self.motion
-        return BaseView(b_uv, closest, delta, theta, row, J, p_KB, self.est.reach(p_KB), m.r, m.b)
+        return BaseView(b_uv, closest, delta, theta, row, J, p_KB, self.belief.arm.reach(float(p_KB[2])), m.r, m.b)
 
     def record(self, t: float, label: str, delta: np.ndarray, error_px: float) -> None:
         """Log one evaluation: the per-camera errors (px: δ, or IBVS's |e|) and the strategy's error."""
@@ -138,7 +138,7 @@ class Context:
         """Re-estimate C, weighted toward the terminal joint angle (the goal, else B's height)."""
         theta_terminal = self.theta3_goal
         if theta_terminal is None and self.p_KB is not None:
-            theta_terminal = self.est.theta3_for_height(self.p_KB[2])
+            theta_terminal = self.belief.arm.theta3_for_height(float(self.p_KB[2]))
         self.est.fit(theta_terminal)
 
     def judge(self, t: float, look_s: float, evidence: Evidence) -> Verdict:
@@ -167,7 +167,7 @@ class Context:
         if self.aside or self.p_KB is None:
             return
         self.aside = True
-        goal = self.est.theta3_for_height(float(self.p_KB[2]))
+        goal = self.belief.arm.theta3_for_height(float(self.p_KB[2]))
         if goal < 0.0:
             below = max(math.radians(self.cfg.probe_deg[0]),
                         probe_clearance_angle(goal, -1.0, self.belief.arm.length, REST_CLEARANCE_M))
