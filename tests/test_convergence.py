@@ -139,3 +139,21 @@ def test_looks_after_the_probe_judge_the_trace_where_the_tip_will_go(base):
     assert rec["status"] == "engaged", rec["message"]
     e = rec["error_mm"]
     assert abs(e["normal"]) < 0.5 and abs(e["tangent_h"]) < 0.25 and abs(e["tangent_v"]) < 0.25, e
+
+
+@pytest.mark.parametrize("trial, before", [(124, "engaged at |tangent_v| 0.519 mm"), (947, "1.12 mm into the surface")])
+def test_a_lucky_look_no_longer_stops_the_base_short(trial, before):
+    """Servo-horizontal, scenarios/sweep_platforms.toml at b8a40fd: the last look read 0.061 px within a
+    resolution of 0.065 px (trial 124; truly 0.10 px, the base 0.50 mm too close, the tip's height 0.52 mm
+    off) and 0.076 px within 0.078 px (trial 947: truly 0.22 px, a 3.3σ draw; 1.12 mm too close, unsafe).
+    Their error + resolution mapped to 0.54 and 0.78 mm normal, over today's 0.5 mm tolerance: the look now
+    averages on until it could vouch for the error (``max_vouch_frames``), sees it, and steps once more.
+    Measured 124: 0.106 / 0.059 / 0.173 mm, 947: 0.293 / 0.021 / 0.040 mm (|normal| / |tangent_h| /
+    |tangent_v|). Bound: half of Table 1 on each, and off the surface by the safety check."""
+    spec = load_spec(ROOT / "scenarios" / "sweep_platforms.toml", trial + 1, None, ["control.base='servo-horizontal'"])
+    ((_, sc),) = list(trial_scenarios(spec, [trial]))
+    rec = result_record(simulate(sc))
+    assert rec["status"] == "engaged", (before, rec["message"])
+    e = rec["error_mm"]
+    assert abs(e["normal"]) < 1.0 and abs(e["tangent_h"]) < 0.25 and abs(e["tangent_v"]) < 0.25, e
+    assert rec["penetration_mm"] < 0.5

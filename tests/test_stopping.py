@@ -114,3 +114,13 @@ def test_the_next_step_is_the_one_that_would_have_removed_the_last_steps_error()
     assert next_step_scale(1.0, before, -9.0 * before) == 0.25
     # an error orthogonal to the last one: that step removed all of its own direction (ρ = 0), scale unchanged
     assert next_step_scale(0.6, before, np.array([0.2, 0.3])) == pytest.approx(0.6)
+
+
+def test_the_error_a_look_can_vouch_for_is_the_tightest_tolerance_over_its_mm_per_px():
+    """5 / 0.5 mm per px (normal / tangent) against 1.0 / 0.25 mm: 0.2 px (normal) and 0.5 px (tangent), so
+    0.2 px; a look whose correction has no tangent part is held to the normal alone; one with no
+    millimetres at all vouches for any error."""
+    rule = StopRule(0.03, LIMIT_MM)
+    assert rule.vouched_px(_look(0.1, 0.01, rule)) == pytest.approx(0.2)
+    assert rule.vouched_px(Evidence(0.1, 0.02, np.array([0.25, 0.0]))) == pytest.approx(0.4)
+    assert rule.vouched_px(Evidence(0.1, 0.02, np.zeros(2))) == float("inf")

@@ -333,10 +333,11 @@ class Control:
         (1e-4, 100.0),
     )
     stop_tolerance_mm: Vec2 = fld(
-        (1.0, 0.25),
+        (0.5, 0.25),
         "mm",
         "[normal, tangent]: the base also stops when its error is below what its frames resolve or stopped "
-        "improving, if that error maps (refined Jacobian) to less than this; else it ends 'unconverged'",
+        "improving, if that error maps (refined Jacobian) to less than this; else it ends 'unconverged'. A look "
+        "whose error + resolution maps over it averages on first (max_vouch_frames)",
         (1e-3, 100.0),
     )
     identify_rad: Vec2 = fld(
@@ -359,6 +360,10 @@ class Control:
         (1e-4, 100.0),
     )
     max_average_frames: int = fld(90, "", "most frames averaged for one look", (1, 10_000))
+    max_vouch_frames: int = fld(
+        360, "", "most frames one look near the goal may average when max_average_frames leave its error + "
+        "resolution over stop_tolerance_mm (fewer frames cannot vouch for the base)", (1, 100_000)
+    )
     probe_px: float = fld(
         1.0,
         "px",

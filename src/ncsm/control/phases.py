@@ -352,6 +352,8 @@ class Look:
         self.before = before
         self.frames = FrameAverage()
         self.extended = False  # averaging on to precision: the error looked unresolvable with fewer frames
+        self.vouch = 0  # frames the stop rule needs to vouch for the error (``max_vouch_frames`` at most)
+        self.vouch_t: float | None = None  # when the look began averaging on to vouch
 
     def _frames_needed(self, ctx: Context) -> int:
         """Frames to average for this look: few while far, until the standard error is below ``precision_px``
@@ -365,7 +367,21 @@ class Look:
                      cfg.max_average_frames)
         if n < needed and not self.extended and self._resolved(ctx):
             return n  # the error already stands well clear of what these frames resolve: step now
-        return needed
+        return max(needed, self.vouch)
+
+    def _frames_to_vouch(self, ctx: Context, t: float, view: BaseView, error: float, resolution: float) -> int:
+        """Frames after which this look's error + resolution would map inside ``stop_tolerance_mm`` (the
+        resolution falls as 1/√n), at most ``max_vouch_frames`` and what arrives (at this look's frame rate)
+        before the engagement's reserve of the time limit; 0 if these frames already vouch for it or the
+        error itself is too large (a step, not frames, is what it needs)."""
+        evidence = Evidence(error, resolution, ctx.correction_mm(view, ctx.strategy.direction(view)))
+        room = ctx.stop.vouched_px(evidence) - error
+        if room <= 0.0 or resolution <= room:
+            return 0
+        n = self.frames.n
+        rate = n / max(t - self.t0 - SETTLE_S, 1e-9)
+        fit = n + int(rate * (ctx.belief.time_limit_s - ENGAGE_RESERVE_S - t))
+        return min(math.ceil(n * (resolution / room) ** 2), ctx.cfg.max_vouch_frames, fit)
 
     def _resolved(self, ctx: Context) -> bool:
         """Whether B's image so far puts the error above ``RESOLVED`` times this look's resolution: the
@@ -387,9 +403,13 @@ class Look:
         view = ctx.view(b)
         error = ctx.strategy.error_px(view)
         resolution = ctx.stop.resolution(se)
-        if ctx.probed and error <= resolution and not self.extended:
-            # Not resolvable with these frames; if more would resolve finer, average on before judging.
+        if ctx.probed and error <= resolution:
+            # Not resolvable with these frames; if more would resolve finer, or the stop rule needs a finer
+            # resolution to vouch for the error, average on before judging.
             self.extended = True
+            self.vouch = max(self.vouch, self._frames_to_vouch(ctx, t, view, error, resolution))
+            if self.vouch > self.frames.n and self.vouch_t is None:
+                self.vouch_t = t
             if self._frames_needed(ctx) > self.frames.n:
                 return Step(NO_RATES, self)
         ctx.b_avg = b
@@ -402,7 +422,9 @@ class Look:
         ctx.last_error = error
         d_theta = ctx.strategy.direction(view)
         evidence = Evidence(error, resolution, ctx.correction_mm(view, d_theta))
-        verdict = ctx.judge(t, t - self.t0, evidence) if ctx.probed else ctx.stop.decide(evidence)
+        # The deadline reserves room for an ordinary look: the next one need not vouch as long as this one.
+        look_s = (t if self.vouch_t is None else self.vouch_t) - self.t0
+        verdict = ctx.judge(t, look_s, evidence) if ctx.probed else ctx.stop.decide(evidence)
         if not ctx.probed:
             if error < cfg.probe_px or verdict.kind != "continue":
                 return Step(NO_RATES, ProbeReach.start(ctx, t, b, float(evidence.correction_mm[0])))

@@ -16,6 +16,12 @@ refined image Jacobian. The base has converged when
   looks), *and* the error that remains now maps to less than
   ``stop_tolerance_mm`` (normal, tangent).
 
+Before a look's error is judged within its resolution, the maneuver makes
+sure the look could vouch for it: if the largest error the look allows (error
++ resolution) maps over that tolerance, it averages on (``vouched_px``), so
+that a look that reads a true 0.2 px as 0.08 px (a 3σ draw) has the frames to
+see it.
+
 When the frames cannot resolve an error larger than that tolerance, the base
 cannot converge and the run ends with status ``unconverged`` and a message
 saying why. A stall above it is not the end: the steps go on (their size
@@ -106,6 +112,11 @@ class StopRule:
                 return verdict
             self.since_best = 0  # not good enough yet: more steps (bounded by max_fine_steps and the deadline)
         return CONTINUE
+
+    def vouched_px(self, look: Evidence) -> float:
+        """The largest error (px) in this look's direction that maps inside ``stop_tolerance_mm``."""
+        per_px = look.remaining_mm(1.0)
+        return min((lim / k for lim, k in zip(self.limit_mm, per_px, strict=True) if k > 0.0), default=math.inf)
 
     def final(self, look: Evidence, why: str) -> Verdict:
         """The verdict when no further step can be afforded (the deadline): the error now, judged physically."""
