@@ -15,7 +15,8 @@ from reachability import reachable
 def _truth_objects(sc: Scenario) -> list:
     """The true tables and every mutable or composite object inside them."""
     objs = []
-    for table in (sc.platform, sc.motors, sc.arm, sc.target, sc.start, sc.vision, sc.model, sc.run, *sc.cameras):
+    for table in (sc.platform, sc.motors, sc.arm, sc.target, sc.start, sc.vision, sc.faults, sc.model, sc.run,
+                  *sc.cameras):
         objs += [o for o in reachable(table).values() if not isinstance(o, (int, float, str, bool, type(None))) and o != ()]
     objs.append(sc)
     return objs
@@ -33,7 +34,7 @@ def test_belief_carries_no_target_and_errors_are_applied():
     sc = Scenario()
     b = make_belief(sc, np.random.default_rng(3))
     names = set(vars(b))
-    assert not any("target" in n for n in names)
+    assert not any("target" in n or "fault" in n for n in names)
     assert b.arm.length == pytest.approx(sc.arm.length * 1.01)
     np.testing.assert_allclose(b.arm.pivot, np.add(sc.arm.pivot, [0.005, 0, 0]))
     for cam_true, cam_nom in zip(sc.cameras, b.cameras, strict=True):

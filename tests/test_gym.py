@@ -184,7 +184,7 @@ def test_actions_are_rates_scaled_to_the_drives():
 
 
 def test_turning_away_loses_the_target_and_terminates():
-    env = _make(run={"duration_s": 10.0})
+    env = _make(run={"duration_s": 10.0}, control={"lost_frames": 30})  # the env's own lost-target rule
     env.reset(seed=0)
     for _k in range(1000):
         _obs, _reward, terminated, truncated, info = env.step(np.array([0.2, -0.2, 0.0]))

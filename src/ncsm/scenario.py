@@ -60,9 +60,9 @@ def fld(
 
     bounds: the closed range [lo, hi] of a number, or of every element of an array (elements of
     elements too); or one (lo, hi) per element for an array whose elements differ in meaning.
-    Every numeric field has bounds. check: None, "ordered" (element 0 < element 1), "nonzero"
-    (vector of non-zero length). sweepable: whether a sweep may give the field's numbers as ranges
-    (only meaningful for numbers).
+    Every numeric field has bounds. check: None, "ordered" (element 0 < element 1), "nondecreasing"
+    (element 0 ≤ element 1), "nonzero" (vector of non-zero length). sweepable: whether a sweep may give
+    the field's numbers as ranges (only meaningful for numbers).
     """
     kw = {"default_factory": lambda: default} if isinstance(default, (list, dict)) else {"default": default}
     return field(metadata={"unit": unit, "doc": doc, "bounds": bounds, "check": check, "sweepable": sweepable}, **kw)
@@ -184,6 +184,42 @@ class Vision:
     pixel_noise: float = fld(
         2.0, "grey levels", "rendered mode: standard deviation of the sensor noise (8-bit)", (0.0, 255.0)
     )
+
+
+@dataclass(frozen=True)
+class Faults:
+    """What goes wrong on a real robot (truth side: the controller is never told). All off by default."""
+
+    camera_bump_deg: float = fld(
+        0.0, "deg", "one camera's true pose turns by this about its own image x axis (+: the view tilts up) at "
+        "camera_bump_at_s; its nominal pose does not", (-30.0, 30.0)
+    )
+    camera_bump_at_s: float = fld(10.0, "s", "when the camera is bumped", (0.0, 1e4))
+    camera_bump_camera: int = fld(0, "", "which camera is bumped (index into [[camera]])", (0, 15))
+    outlier_rate: float = fld(
+        0.0, "1", "probability that a detected cue is reported at a spurious blob near it instead", (0.0, 1.0)
+    )
+    outlier_radius_px: float = fld(15.0, "px", "spurious blobs lie uniformly within this of the true cue", (0.0, 1e3))
+    frame_drop: float = fld(0.0, "1", "fraction of frames that never arrive, dropped in bursts", (0.0, 0.99))
+    frame_drop_burst: float = fld(5.0, "frames", "mean length of a burst of dropped frames", (1.0, 1e4))
+    occlusion_s: Vec2 = fld(
+        (0.0, 0.0), "s", "[t0, t1]: B is hidden from every camera for t0 ≤ t < t1 (equal: never)", (0.0, 1e4),
+        check="nondecreasing",
+    )
+    encoder_counts: int = fld(
+        0, "counts/rev", "resolution of every joint encoder (wheels and θ3): readings are the nearest whole count; 0: exact",
+        (0, 10_000_000)
+    )
+    latency_jitter_s: float = fld(
+        0.0, "s", "each sample is delivered after latency_s + U(0, this) (on the dt grid), still in order",
+        (0.0, 10.0)
+    )
+
+    @property
+    def any(self) -> bool:
+        """Whether any fault is switched on."""
+        return (self.camera_bump_deg != 0.0 or self.outlier_rate > 0.0 or self.frame_drop > 0.0
+                or self.occlusion_s[1] > self.occlusion_s[0] or self.encoder_counts > 0 or self.latency_jitter_s > 0.0)
 
 
 @dataclass(frozen=True)
@@ -383,8 +419,17 @@ class Control:
     engage_tolerance_deg: float = fld(
         0.002, "deg", "engaged when θ3 and its latest re-solved goal agree within this", (1e-6, 10.0)
     )
+    cue_gate_px: float = fld(
+        3.0, "px", "a cue detection farther than this from where its last two sightings put it (linear in θ3) is "
+        "rejected as a spurious blob (control/gating.py)", (0.1, 1000.0)
+    )
+    cue_gate_frames: int = fld(
+        5, "", "frames a cue stays rejected before its track restarts; every cue of a camera displaced alike for "
+        "this many frames means the camera moved: its samples are forgotten and the arm sweeps again", (1, 1000)
+    )
     lost_frames: int = fld(
-        30, "", "consecutive frames without B in some camera before 'lost-target'", (1, 100_000)
+        150, "", "consecutive frames without B in some camera before 'lost-target' (the cart waits for B meanwhile)",
+        (1, 100_000)
     )
 
 
@@ -424,6 +469,7 @@ TABLES: dict[str, type] = {
     "camera": Camera,
     "vision": Vision,
     "plant": PlantConfig,
+    "faults": Faults,
     "target": Target,
     "start": Start,
     "model": Model,
@@ -443,6 +489,7 @@ class Scenario:
     cameras: tuple[Camera, ...] = field(default_factory=_default_cameras)
     vision: Vision = field(default_factory=Vision)
     plant: PlantConfig = field(default_factory=PlantConfig)
+    faults: Faults = field(default_factory=Faults)
     target: Target = field(default_factory=Target)
     start: Start = field(default_factory=Start)
     model: Model = field(default_factory=Model)
@@ -802,6 +849,8 @@ def _check(value: Any, meta: typing.Mapping[str, Any], path: str) -> None:
     check = meta["check"]
     if check == "ordered" and not value[0] < value[1]:
         raise ScenarioError(f"{path}: must be in increasing order (element 0 < element 1), got {echo(_plain(value))}")
+    if check == "nondecreasing" and not value[0] <= value[1]:
+        raise ScenarioError(f"{path}: element 0 must not exceed element 1, got {echo(_plain(value))}")
     if check == "nonzero" and float(np.linalg.norm(value)) < 1e-12:
         raise ScenarioError(f"{path}: must have non-zero length")
 
@@ -854,6 +903,12 @@ def _validate_cross(sc: Scenario) -> None:
         raise ScenarioError(f"vision.rate_hz: the frame period must exceed run.dt = {sc.run.dt} s")
     if sc.run.dt >= 1.0 / sc.control.rate_hz + 1e-15:
         raise ScenarioError(f"run.dt: must be smaller than the control period 1/control.rate_hz = {1 / sc.control.rate_hz} s")
+    f = sc.faults
+    if f.camera_bump_deg != 0.0 and f.camera_bump_camera >= len(sc.cameras):
+        raise ScenarioError(f"faults.camera_bump_camera: no camera {f.camera_bump_camera}; there are {len(sc.cameras)}")
+    if f.camera_bump_deg != 0.0 and sc.vision.mode == "rendered" and sc.plant.engine == "mujoco":
+        raise ScenarioError("faults.camera_bump_deg: not modelled for MuJoCo's rendered frames (its cameras are in "
+                            "the model); use vision.mode = 'ideal' or plant.engine = 'builtin'")
     clearance = start_clearance_m(sc)
     if clearance <= 0.0:
         where = "start.pose" if sc.start.pose is not None else "start.distance"

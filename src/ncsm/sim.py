@@ -47,6 +47,7 @@ from ncsm.plant.interface import (
 )
 from ncsm.safety import judge, penetration_mm
 from ncsm.scenario import Scenario
+from ncsm.sensors.faults import SensorFaults, fault_rng
 from ncsm.sensors.vision import Encoders, IdealImager, Imager, VisionSensor, VisualSample
 
 
@@ -172,7 +173,9 @@ class Simulation:
         theta3_0 = math.radians(scenario.arm.limits_deg[1])  # start with the arm raised, out of the way
         self.plant = make_plant(scenario, dt, scenario.start_pose, theta3_0)
         self.imager = make_imager(scenario, self.plant, rng_vision)
-        self.vision = VisionSensor(self.imager, scenario.arm, scenario.vision, scenario.target, dt)
+        f = scenario.faults
+        self.faults = SensorFaults(f, scenario.cameras, dt, fault_rng(scenario.run.seed)) if f.any else None
+        self.vision = VisionSensor(self.imager, scenario.arm, scenario.vision, scenario.target, dt, self.faults)
         self._on_frame = on_frame
         self.n_steps = round(scenario.run.duration_s / dt)
         self._control_every = round(1.0 / (scenario.control.rate_hz * dt))
@@ -226,7 +229,14 @@ class Simulation:
                 continue
             if self._tick or delivered or cmd is None:
                 self.samples.extend(delivered)
-                return t, Encoders(t=t, wheel_angles=obs[OBS_WHEEL_ANGLES], theta3=float(obs[OBS_THETA3])), delivered
+                return t, self._encoders(t, obs), delivered
+
+    def _encoders(self, t: float, obs: np.ndarray) -> Encoders:
+        """The joint encoders' readings now (whole counts under ``[faults] encoder_counts``)."""
+        wheels, theta3 = obs[OBS_WHEEL_ANGLES], float(obs[OBS_THETA3])
+        if self.faults is not None:
+            wheels, theta3 = self.faults.read(np.array(wheels)), float(self.faults.read(theta3))
+        return Encoders(t=t, wheel_angles=wheels, theta3=theta3)
 
     def _advance_window(self) -> None:
         """Advance the plant to the next step with an event: the next control tick, frame, delivery or the time

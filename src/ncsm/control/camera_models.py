@@ -263,6 +263,13 @@ class CameraSpaceEstimator:
                               self._cues_L, self._theta3, self._Q, self._counts, self._lo, self._hi)
         self._samples += 1
 
+    def forget(self, c: int) -> None:
+        """Drop every sample of camera c (its pose changed: they describe another camera). Its C is refitted
+        from the samples that come after (a new sweep); until then the last fit stands as the warm start."""
+        self._Q[c, :self._n] = 0.0
+        self._counts[c, :self._n] = 0
+        self._lo[c], self._hi[c] = np.inf, -np.inf
+
     def tip(self, theta3: np.ndarray | float) -> np.ndarray:
         return self.b.arm.tip(theta3)
 

@@ -25,6 +25,10 @@ base moves on it, and turns each phase's answer into a ``Command``.
 ``[control] method = "calibrated"`` (the baseline, ``ncsm.control.calibrated``) runs the same
 phases with the nominal cameras and arm in place of the estimated C: no sweep and no probe (there is
 nothing to learn), the error is the nominal model's, θ3* its inverse kinematics.
+Every sample's cue detections pass ``CueGate`` first (``ncsm.control.gating``): spurious blobs are
+rejected; a camera whose cues all jumped alike has moved, and CSM forgets that camera's samples and
+sweeps the arm again (``SweepOut.resweep``), then approaches afresh. While B is hidden for more than a
+few frames the approaching cart stands and waits (``lost_frames`` bounds the wait).
 Ends with status ``engaged`` (the controller's own judgement), ``unconverged``
 (the base cannot meet the stop rule, with why), ``aborted`` or
 ``lost-target``; the simulation's time limit gives ``timeout``.
@@ -40,15 +44,28 @@ from ncsm.belief import Belief
 from ncsm.control.base_strategies import make_strategy
 from ncsm.control.calibrated import NominalCameraModels
 from ncsm.control.camera_models import CameraSpaceEstimator
+from ncsm.control.gating import CueGate
 from ncsm.control.ibvs import IBVSReach
 from ncsm.control.interface import Command
 from ncsm.control.motion import EstimatedMotion, NominalMotion
-from ncsm.control.phases import SWEEP_MARGIN, Approach, Context, IdentifyLook, Phase, SweepOut, identification_moves
+from ncsm.control.phases import (
+    SWEEP_MARGIN,
+    Approach,
+    Context,
+    IdentifyLook,
+    Move,
+    Phase,
+    SweepOut,
+    identification_moves,
+)
 from ncsm.control.refinement import SecantJacobian
 from ncsm.control.stopping import StopRule
 from ncsm.sensors.camera import camera_table
 from ncsm.sensors.vision import Encoders, VisualSample
 from ncsm.trajectory import Quintic
+
+MAX_RESWEEPS = 2  # sweeps after a camera moved before the maneuver gives up ("aborted")
+BACK_OFF_MARGIN_M = 0.05  # m backed off beyond what the new sweep needs (the model errors, the surface's slant)
 
 
 class CSMManeuver:
@@ -70,8 +87,10 @@ class CSMManeuver:
             motion=EstimatedMotion() if cfg.base == "csm" else NominalMotion(belief.wheel_radius, belief.track),
             refinement=SecantJacobian() if cfg.refine == "secant" else None,
             stop=StopRule(cfg.tolerance_px, cfg.stop_tolerance_mm, cfg.converged_mm),
+            gate=CueGate(len(belief.cameras), len(belief.arm.cues_L), cfg.cue_gate_px, cfg.cue_gate_frames),
         )
         self.phase: Phase = SweepOut()
+        self.recovers = cfg.method == "csm"  # the baselines have no camera-space models to re-learn
         if calibrated:
             # The baseline learns nothing from the arm: no sweep and no probe; the arm stays raised and the
             # base drives from its first frames of B (after learning r, b first if base = "csm").
@@ -83,19 +102,51 @@ class CSMManeuver:
 
     def update(self, t: float, encoders: Encoders, samples: Sequence[VisualSample]) -> Command:
         ctx = self.ctx
+        ctx.read_encoders(encoders)
+        moved: list[str] = []
+        gated = []
         for s in samples:
+            s, cameras = ctx.gate.filter(s, lambda s=s: ctx.b_jump(s))
+            gated.append(s)
+            moved += [f"{ctx.belief.camera_names[j]} at {since:.2f} s" for j, since in cameras]
+            for j, _ in cameras:
+                if self.recovers:
+                    ctx.est.forget(j)  # its samples describe the camera before it moved
             ctx.est.add(s)
             if s.sees_target:
                 ctx.latest = s
                 ctx.missing = 0
             else:
                 ctx.missing += 1
+        samples = gated
+        if moved and self.recovers:
+            if ctx.resweeps >= MAX_RESWEEPS:
+                return self._command(t, (0.0, 0.0), "aborted", f"camera {', '.join(moved)} moved again after "
+                                     f"{ctx.resweeps} sweeps")
+            recovery = self._recover(t, encoders)
+            if recovery is None:
+                return self._command(t, (0.0, 0.0), "aborted", f"camera {', '.join(moved)} moved near the "
+                                     "surface before the wheel radius was known: no way to back off")
+            self.phase = recovery
         if ctx.missing >= ctx.cfg.lost_frames and self.phase.needs_target:
             return self._command(t, (0.0, 0.0), "lost-target",
                                  f"B not detected in every camera for {ctx.missing} frames ({self.phase.label})")
         step = self.phase.update(ctx, t, encoders, samples)
         self.phase = step.next
         return self._command(t, step.rates, step.status, step.message)
+
+    def _recover(self, t: float, encoders: Encoders) -> Phase | None:
+        """After a camera moved: a new sweep, once the cart has backed off straight if the arm's farthest
+        reach would come near the surface (None if it cannot: the wheel radius is not known yet)."""
+        ctx = self.ctx
+        back = ctx.back_off_m()
+        if back == 0.0:
+            return SweepOut.resweep(ctx, t)
+        if not np.isfinite(ctx.motion.r):
+            return None
+        turn = -(back + BACK_OFF_MARGIN_M) / ctx.motion.r
+        return Move.start(ctx, t, encoders, np.array([turn, turn]), lambda t_end: SweepOut.resweep(ctx, t_end),
+                          label="back off")
 
     def _command(self, t: float, rates: np.ndarray | tuple[float, float], status: str | None = None,
                  message: str = "") -> Command:
@@ -125,4 +176,6 @@ class CSMManeuver:
             "jacobian_updates": 0 if refinement is None else refinement.updates,
             "jacobian_correction": 0.0 if refinement is None else refinement.correction,
             "motion_model_m": [ctx.motion.r, ctx.motion.b],  # [wheel radius, track] the base used at the end
+            "cue_rejections": ctx.gate.rejections,  # cue detections the gate rejected as spurious
+            "resweeps": ctx.resweeps,  # sweeps after a camera moved
         }

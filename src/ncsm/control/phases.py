@@ -31,6 +31,7 @@ from ncsm.control.base_geometry import image_jacobian, moved_image, target_point
 from ncsm.control.base_strategies import BaseStrategy, BaseView, saturate
 from ncsm.control.calibrated import NominalCameraModels
 from ncsm.control.camera_models import CameraSpaceEstimator
+from ncsm.control.gating import CueGate
 from ncsm.control.motion import EstimatedMotion, MotionModel
 from ncsm.control.refinement import SecantJacobian, SecantStep
 from ncsm.control.stopping import Evidence, StopRule, Verdict, standard_error
@@ -46,6 +47,8 @@ RESOLVED = 2.0  # a look stops averaging early once its error exceeds this many 
 REST_CLEARANCE_M = 0.02  # m the arm's low rest keeps the tip short of its reach at θ3* (below the pivot)
 PROBE_MARGIN_M = 0.002  # m the probe's tip keeps from the surface beyond the base's remaining error
 ENGAGE_RESERVE_S = 8.0  # s kept for the engagement when deciding whether another step fits in the time limit
+SWEEP_CLEARANCE_M = 0.03  # m a new sweep keeps the farthest reach of the tip short of B's depth (≈ 3× its error)
+BLIND_FRAMES = 3  # frames without B the approach bridges on odometry; beyond, the cart stands until B is back
 
 
 class FrameAverage:
@@ -98,6 +101,7 @@ class Context:
     motion: MotionModel  # the wheel radius and track as believed: nominal, or learned (pure CSM)
     refinement: SecantJacobian | None
     stop: StopRule
+    gate: CueGate  # rejects spurious cue detections, notices a camera that moved
     latest: VisualSample | None = None  # the last sample that saw B in every camera
     missing: int = 0  # consecutive samples without B in some camera
     p_KB: np.ndarray | None = None  # B's estimated position in K, m
@@ -108,11 +112,29 @@ class Context:
     step_scale: float = 1.0  # fraction of the strategy's Δθ a move executes (``next_step_scale``)
     probed: bool = False  # the terminal probe has been done (drives when the stop rule may engage)
     aside: bool = False  # the arm's rest has been chosen for B's side of θ3 = 0 (``stand_aside``)
+    resweeps: int = 0  # sweeps after a camera moved
+    theta3_count: float = 0.0  # rad: the arm encoder's resolution as its readings show it (0 until a step is seen)
+    wheel_count: float = 0.0  # rad: the wheel encoders' resolution, likewise
+    _read: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))  # the previous readings: wheels, θ3
     log: dict[str, list] = field(default_factory=lambda: {"t": [], "error_px": [], "delta": [], "phase": []})
 
     @property
     def cfg(self) -> Control:
         return self.belief.control
+
+    def read_encoders(self, enc: Encoders) -> None:
+        """Learn the encoders' resolution from their readings: the smallest change between two of them (a
+        counter changes by whole counts; exact readings by less than any tolerance)."""
+        now = np.array([enc.wheel_angles[0], enc.wheel_angles[1], enc.theta3])
+        d = np.abs(now - self._read)
+        self.wheel_count = _smallest_step(self.wheel_count, d[:2])
+        self.theta3_count = _smallest_step(self.theta3_count, d[2:])
+        self._read = now
+
+    def arm_tolerance(self) -> float:
+        """How close θ3 must come to its goal (rad): ``engage_tolerance_deg``, or one count of the encoder if
+        that is coarser (a reading cannot be closer than that)."""
+        return max(math.radians(self.cfg.engage_tolerance_deg), self.theta3_count)
 
     def model_jacobian(self, p_KB: np.ndarray) -> np.ndarray:
         """J at B's position p_KB (K, m) from the nominal cameras and the motion model, before refinement."""
@@ -190,6 +212,22 @@ class Context:
         m = self.motion
         return moved_image(self.cams, sample.target_uv, self.p_KB, d1, d2, m.r, m.b)
 
+    def b_jump(self, sample: VisualSample) -> np.ndarray | None:
+        """B's image in ``sample`` less where its last sighting and the wheel turns since put it (n_cam, 2) px;
+        None before B is located or when the sample does not see it."""
+        if not sample.sees_target or self.latest is None or self.p_KB is None:
+            return None
+        return sample.target_uv - self.compensated_target(self.latest, sample.encoders)
+
+    def back_off_m(self) -> float:
+        """How far (m) the cart must back off before the arm may sweep through θ3 = 0, its farthest reach:
+        until the nominal tip there stays ``SWEEP_CLEARANCE_M`` short of B's estimated depth in K; 0 if it
+        already does (or B is not located yet: the cart is still where it started)."""
+        if self.p_KB is None:
+            return 0.0
+        short = float(self.p_KB[0]) - float(self.belief.arm.tip(0.0)[0])
+        return max(0.0, SWEEP_CLEARANCE_M - short)
+
     def correction_mm(self, view: BaseView, d_theta: np.ndarray) -> np.ndarray:
         """|B's displacement in K| (x, y), mm, that the wheel turns d_theta (rad) would make (first order)."""
         m = self.motion
@@ -214,6 +252,15 @@ class Phase(Protocol):
     def hold_until(self, ctx: Context, t: float) -> float: ...
 
 
+def _smallest_step(count: float, steps: np.ndarray) -> float:
+    """The smaller of ``count`` (0: none seen yet) and the non-zero ``steps``."""
+    seen = steps[steps > 0.0]
+    if seen.size == 0:
+        return count
+    smallest = float(seen.min())
+    return smallest if count == 0.0 else min(count, smallest)
+
+
 def _plan_end(ctx: Context) -> float:
     return ctx.arm_plan.t0 + ctx.arm_plan.T
 
@@ -226,18 +273,35 @@ def _last_taken(samples: Sequence[VisualSample]) -> float:
 
 
 class SweepOut:
-    """The cart stands while the arm sweeps down its range (C gets samples over θ3); B's frames are averaged."""
+    """The cart stands while the arm sweeps down its range (C gets samples over θ3); B's frames are averaged.
+    ``again``: a sweep after a camera moved (``resweep``), which resumes with the approach."""
 
     label, needs_target = "sweep", False
 
-    def __init__(self) -> None:
+    def __init__(self, again: bool = False) -> None:
         self.frames = FrameAverage()
+        self.again = again
+
+    @classmethod
+    def resweep(cls, ctx: Context, t: float) -> SweepOut:
+        """After a camera moved (its samples forgotten) and the cart, if need be, backed off (``back_off_m``):
+        the cart stands, the arm sweeps from where it is down to the sweep's far end and back to its rest.
+        The probe, the stop rule's history and the refined J start again."""
+        ctx.arm_plan = Quintic.between(t, 0.5 * ctx.cfg.sweep_s, ctx.arm_plan.evaluate(t)[0], 0.0, 0.0,
+                                       ctx.sweep_low)
+        ctx.probed = False
+        ctx.theta3_goal = None
+        ctx.stop.reset()
+        if ctx.refinement is not None:
+            ctx.refinement = SecantJacobian()
+        ctx.resweeps += 1
+        return cls(again=True)
 
     def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
         _add_target_frames(self.frames, samples)
         if ctx.arm_plan.done(t):
             ctx.arm_plan = Quintic.between(t, 0.5 * ctx.cfg.sweep_s, ctx.sweep_low, 0.0, 0.0, ctx.rest)
-            return SweepBack(self.frames).update(ctx, t, enc, ())
+            return SweepBack(self.frames, self.again).update(ctx, t, enc, ())
         return Step(NO_RATES, self)
 
     def hold_until(self, ctx: Context, t: float) -> float:
@@ -249,8 +313,9 @@ class SweepBack:
 
     label, needs_target = "sweep", False
 
-    def __init__(self, frames: FrameAverage) -> None:
+    def __init__(self, frames: FrameAverage, again: bool = False) -> None:
         self.frames = frames
+        self.again = again
 
     def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
         _add_target_frames(self.frames, samples)
@@ -266,7 +331,7 @@ class SweepBack:
         ctx.p_KB = est.locate(b)
         ctx.refit()
         ctx.p_KB = est.locate(b)
-        if isinstance(ctx.motion, EstimatedMotion):
+        if isinstance(ctx.motion, EstimatedMotion) and not self.again:
             return Step(NO_RATES, IdentifyLook(t, identification_moves(ctx)))
         return Step(NO_RATES, Approach())
 
@@ -297,6 +362,9 @@ class Approach:
     def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
         if ctx.latest is None or not samples:
             return Step(self.rates, self)
+        if ctx.missing >= BLIND_FRAMES:  # B hidden for longer than odometry bridges: wait for it, not blind
+            self.rates = np.zeros(2)
+            return Step(NO_RATES, self)
         view = ctx.view(ctx.compensated_target(ctx.latest, enc))
         ctx.p_KB = view.p_KB
         ctx.stand_aside(t)
@@ -372,16 +440,18 @@ class Look:
     def _frames_to_vouch(self, ctx: Context, t: float, view: BaseView, error: float, resolution: float) -> int:
         """Frames after which this look's error + resolution would map inside ``stop_tolerance_mm`` (the
         resolution falls as 1/√n), at most ``max_vouch_frames`` and what arrives (at this look's frame rate)
-        before the engagement's reserve of the time limit; 0 if these frames already vouch for it or the
-        error itself is too large (a step, not frames, is what it needs)."""
+        while the deadline still leaves time for another step and the engagement; 0 if these frames already
+        vouch for it or the error itself is too large (a step, not frames, is what it needs)."""
         evidence = Evidence(error, resolution, ctx.correction_mm(view, ctx.strategy.direction(view)))
         room = ctx.stop.vouched_px(evidence) - error
         if room <= 0.0 or resolution <= room:
             return 0
         n = self.frames.n
         rate = n / max(t - self.t0 - SETTLE_S, 1e-9)
-        fit = n + int(rate * (ctx.belief.time_limit_s - ENGAGE_RESERVE_S - t))
-        return min(math.ceil(n * (resolution / room) ** 2), ctx.cfg.max_vouch_frames, fit)
+        # Room left after what the deadline keeps for another step: two looks like this one so far, and the
+        # engagement (``Context.judge``).
+        spare = ctx.belief.time_limit_s - t - (2.0 * (t - self.t0) + ENGAGE_RESERVE_S)
+        return min(math.ceil(n * (resolution / room) ** 2), ctx.cfg.max_vouch_frames, n + max(int(rate * spare), 0))
 
     def _resolved(self, ctx: Context) -> bool:
         """Whether B's image so far puts the error above ``RESOLVED`` times this look's resolution: the
@@ -486,7 +556,9 @@ class Move:
         rates = np.empty(2)
         for i, plan in enumerate(self.plans):
             q, v, _ = plan.evaluate(t)
-            rates[i] = v + WHEEL_ANGLE_GAIN * (q - enc.wheel_angles[i])
+            error = q - enc.wheel_angles[i]
+            # Within one count of a quantised encoder the error is unknown: no feedback (no hunting).
+            rates[i] = v + (WHEEL_ANGLE_GAIN * error if abs(error) > ctx.wheel_count else 0.0)
         if self.plans[0].done(t) and np.all(np.abs(rates) < 1e-3):
             return Step(NO_RATES, self.then(t))
         return Step(rates, self)
@@ -658,8 +730,8 @@ class Engage:
             self.goal_change = abs(goal - ctx.theta3_goal)
             ctx.theta3_goal = goal
             ctx.arm_plan = ctx.arm_plan.replan(t, goal, 0.0, ctx.cfg.arm_rate)
-        tol = math.radians(ctx.cfg.engage_tolerance_deg)
-        if ctx.arm_plan.done(t) and abs(enc.theta3 - ctx.theta3_goal) < tol and self.goal_change < tol:
+        tol = ctx.arm_tolerance()
+        if ctx.arm_plan.done(t) and abs(enc.theta3 - ctx.theta3_goal) <= tol and self.goal_change < tol:
             return Step(NO_RATES, self, "engaged")
         return Step(NO_RATES, self)
 

@@ -5,7 +5,9 @@ A ``VisionSensor`` (truth side) takes frames at the times k / rate_hz
 detected image points with the *true* cameras (``IdealImager``: exact
 projection + Gaussian centroid noise + dropout; a rendering imager draws
 frames and detects blobs), and holds each sample until
-``t_taken + latency_s``. A sample carries the encoder readings (wheel angles,
+``t_taken + latency_s``. ``[faults]`` (``ncsm.sensors.faults``) may bump a
+camera, drop frames, add outlier blobs, hide B, quantise the encoders and
+jitter the latency on the way. A sample carries the encoder readings (wheel angles,
 θ3) taken at the same instant, so the estimator pairs each image with the
 joint state that produced it (paper §3: X(t_i) with Θ(t_i)).
 """
@@ -23,11 +25,12 @@ from ncsm.jit import kernel
 from ncsm.kinematics import link_points
 from ncsm.scenario import Arm, Camera, Target, Vision
 from ncsm.sensors.camera import CameraModel, camera_table, project_points
+from ncsm.sensors.faults import SensorFaults
 
 
 class Encoders(NamedTuple):
-    """Joint encoder readings at time t (exact; quantisation is not modelled). Immutable (a named tuple:
-    cheap to make, as one is made for every controller call)."""
+    """Joint encoder readings at time t (exact unless ``[faults] encoder_counts``). Immutable (a named
+    tuple: cheap to make, as one is made for every controller call)."""
 
     t: float  # s
     wheel_angles: np.ndarray  # (2,) rad, left, right
@@ -64,6 +67,10 @@ class Imager(Protocol):
         cues_K (n_cues, 3) and B_K (3,) are the true cue centres and target in K, m; normal_K (3,) is the
         target surface's outward normal in K (the marker's orientation, for imagers that draw it).
         """
+        ...
+
+    def move_camera(self, j: int, camera: CameraModel) -> None:
+        """Camera j's true pose changes from now on (a bump, ``ncsm.sensors.faults``)."""
         ...
 
 
@@ -128,6 +135,11 @@ class IdealImager:
         self._dropout = vision.dropout
         self._draws = NoiseBlocks(rng)
 
+    def move_camera(self, j: int, camera: CameraModel) -> None:
+        """Camera j's true pose changes (a bump, ``ncsm.sensors.faults``): later frames are taken with it."""
+        self._cams = self._cams.copy()
+        self._cams[j] = camera_table([camera])[0]
+
     def image(self, p_K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Noise-free pixel coordinates (n_cameras, ..., 2) and detection mask of cart-frame points."""
         P = np.asarray(p_K, dtype=float)
@@ -169,8 +181,10 @@ def _scene(pose: np.ndarray, theta3: float, pivot: np.ndarray, cues_L: np.ndarra
 class VisionSensor:
     """Frame timing, latency queue and encoder pairing around an ``Imager``. Owned by the simulation."""
 
-    def __init__(self, imager: Imager, arm: Arm, vision: Vision, target: Target, dt: float) -> None:
+    def __init__(self, imager: Imager, arm: Arm, vision: Vision, target: Target, dt: float,
+                 faults: SensorFaults | None = None) -> None:
         self._imager = imager
+        self._faults = faults
         self._pivot = np.array(arm.pivot, dtype=float)
         self._cues_L = np.array(arm.cues, dtype=float)
         self._target_W = target.B
@@ -191,16 +205,27 @@ class VisionSensor:
     def capture(self, step: int, pose: np.ndarray, wheel_angles: np.ndarray, theta3: float) -> None:
         """Take the frame of physics step ``step`` from the true state and queue it."""
         t = step * self._dt
-        scene = _scene(pose, float(theta3), self._pivot, self._cues_L, self._target_W, self._normal_W)
-        cues_uv, target_uv = self._imager.measure(scene[:-2], scene[-2], scene[-1])
-        enc = Encoders(t=t, wheel_angles=np.array(wheel_angles, dtype=float), theta3=float(theta3))  # a copy
-        sample = VisualSample(
-            t_taken=t, t_delivered=t + self._latency_steps * self._dt, cues_uv=cues_uv, target_uv=target_uv, encoders=enc,
-            sees_target=sees(target_uv),
-        )
-        self._queue.append((step + self._latency_steps, sample))
         self._frame += 1
         self.next_capture_step = math.ceil(self._frame * self._frame_period / self._dt - 1e-9)
+        faults = self._faults
+        if faults is not None:
+            faults.before_frame(t, self._imager)
+            if faults.drops_frame():
+                return
+        scene = _scene(pose, float(theta3), self._pivot, self._cues_L, self._target_W, self._normal_W)
+        cues_uv, target_uv = self._imager.measure(scene[:-2], scene[-2], scene[-1])
+        wheels = np.array(wheel_angles, dtype=float)  # a copy
+        arrives = step + self._latency_steps
+        if faults is not None:
+            cues_uv, target_uv = faults.corrupt(t, cues_uv, target_uv)
+            wheels, theta3 = faults.read(wheels), faults.read(float(theta3))
+            arrives = faults.delivery_step(step, self._latency_steps)
+        enc = Encoders(t=t, wheel_angles=wheels, theta3=float(theta3))
+        sample = VisualSample(
+            t_taken=t, t_delivered=t + (arrives - step) * self._dt, cues_uv=cues_uv, target_uv=target_uv, encoders=enc,
+            sees_target=sees(target_uv),
+        )
+        self._queue.append((arrives, sample))
 
     def deliver(self, step: int) -> list[VisualSample]:
         """Samples whose processing finishes at or before physics step ``step``, oldest first."""

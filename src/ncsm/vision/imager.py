@@ -97,6 +97,10 @@ class RenderedImager:
         self._tracks: list[_Track | None] = [None] * len(self._cams)
         self._last: tuple[Frame, ...] = ()
 
+    def move_camera(self, j: int, camera: CameraModel) -> None:
+        """Camera j's true pose changes (a bump, ``ncsm.sensors.faults``): later frames are drawn from it."""
+        self._cams = (*self._cams[:j], camera, *self._cams[j + 1:])
+
     @property
     def last_frames(self) -> tuple[Frame, ...]:
         """The frames of the latest ``measure`` call, one per camera (empty before the first)."""
