@@ -20,31 +20,104 @@ like that.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
 
+from ncsm.jit import kernel
 from ncsm.sensors.vision import VisualSample
 
 BASE_RAD = 0.005  # rad: the least θ3 between the two sightings a slope is taken from (≈ 1.5 px of cue motion)
 
 
+# One row of a track (per camera and cue): the anchor sighting, the newest, the rate in θ3.
+ANCHOR_U, ANCHOR_V, ANCHOR_THETA, NEWEST_U, NEWEST_V, NEWEST_THETA, SLOPE_U, SLOPE_V = range(8)
+
+
+@kernel
+def _step(uv: np.ndarray, theta3: float, tracks: np.ndarray, rejected: np.ndarray, gate_px: float,
+          reset_frames: int, moved: np.ndarray, judge_moves: bool) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray]:
+    """Fold one sample's cue images uv (J, M, 2) into the tracks (J, M, 8) and rejection counts (J, M), in
+    place, cameras ``moved`` (J,) restarting their tracks; the detections rejected (J, M). With
+    ``judge_moves``: if some camera's every seen cue (≥ 2) is beyond the gate with one common displacement,
+    nothing is updated and (False, _, those cameras (J,), their displacement (J, 2)) comes back, for the
+    caller to decide whether they moved."""
+    J, M = uv.shape[0], uv.shape[1]
+    offset = np.empty((J, M, 2))
+    far = np.zeros((J, M), dtype=np.bool_)
+    candidate = np.zeros(J, dtype=np.bool_)
+    common = np.full((J, 2), np.nan)
+    for j in range(J):
+        n_seen = 0
+        all_far = True
+        for m in range(M):
+            t = tracks[j, m]
+            offset[j, m, 0] = uv[j, m, 0] - (t[NEWEST_U] + t[SLOPE_U] * (theta3 - t[NEWEST_THETA]))
+            offset[j, m, 1] = uv[j, m, 1] - (t[NEWEST_V] + t[SLOPE_V] * (theta3 - t[NEWEST_THETA]))
+            if math.isfinite(uv[j, m, 0]):
+                n_seen += 1
+                far[j, m] = math.hypot(offset[j, m, 0], offset[j, m, 1]) > gate_px  # no history (NaN): False
+                all_far = all_far and far[j, m]
+        if n_seen < 2 or not all_far or not judge_moves:
+            continue
+        d = np.empty((n_seen, 2))
+        k = 0
+        for m in range(M):
+            if math.isfinite(uv[j, m, 0]):
+                d[k] = offset[j, m]
+                k += 1
+        c0, c1 = np.median(d[:, 0]), np.median(d[:, 1])
+        coherent = True
+        for k in range(n_seen):
+            coherent = coherent and math.hypot(d[k, 0] - c0, d[k, 1] - c1) <= gate_px
+        candidate[j] = coherent
+        common[j, 0], common[j, 1] = c0, c1
+    reject = np.zeros((J, M), dtype=np.bool_)
+    if candidate.any():
+        return False, reject, candidate, common
+    for j in range(J):
+        for m in range(M):
+            if not math.isfinite(uv[j, m, 0]):
+                rejected[j, m] = 0
+                continue
+            restart = False
+            if far[j, m]:
+                rejected[j, m] += 1
+                restart = moved[j] or rejected[j, m] >= reset_frames
+                if not restart:
+                    reject[j, m] = True
+                    continue
+            rejected[j, m] = 0
+            t = tracks[j, m]
+            # The rate is re-taken, and the sighting becomes the anchor, once it is BASE_RAD from the anchor
+            # (or there is none); a restart (the track moves by its jump) keeps the rate: the arm may be moving.
+            d_theta = theta3 - t[ANCHOR_THETA]
+            if restart or not abs(d_theta) < BASE_RAD:
+                if not restart and math.isfinite(d_theta):
+                    t[SLOPE_U] = (uv[j, m, 0] - t[ANCHOR_U]) / d_theta
+                    t[SLOPE_V] = (uv[j, m, 1] - t[ANCHOR_V]) / d_theta
+                t[ANCHOR_U], t[ANCHOR_V], t[ANCHOR_THETA] = uv[j, m, 0], uv[j, m, 1], theta3
+            t[NEWEST_U], t[NEWEST_V], t[NEWEST_THETA] = uv[j, m, 0], uv[j, m, 1], theta3
+    return True, reject, candidate, common
+
+
 class CueGate:
-    """Per camera and cue: the last two accepted images and their θ3, and the rejections since."""
+    """Per camera and cue: the anchor and newest accepted images, the rate in θ3, the rejections since."""
 
     def __init__(self, n_cameras: int, n_cues: int, gate_px: float, reset_frames: int) -> None:
         self.gate_px = gate_px
         self.reset_frames = reset_frames
-        shape = (n_cameras, n_cues)
-        self._uv = np.full((2, *shape, 2), np.nan)  # [anchor, newest] accepted images, px
-        self._theta = np.full((2, *shape), np.nan)  # their θ3 readings, rad
-        self._slope = np.zeros((*shape, 2))  # px/rad, between the last two anchors
-        self._rejected = np.zeros(shape, dtype=int)  # consecutive rejections
+        self._tracks = np.full((n_cameras, n_cues, 8), np.nan)  # rows: ANCHOR_U … SLOPE_V
+        self._tracks[..., SLOPE_U:] = 0.0  # px/rad: a cue stands until it is seen to move
+        self._rejected = np.zeros((n_cameras, n_cues), dtype=np.int64)  # consecutive rejections
+        self._none_moved = np.zeros(n_cameras, dtype=np.bool_)
         self.rejections = 0  # detections rejected so far
 
     def predict(self, theta3: float) -> np.ndarray:
         """(n_cam, n_cues, 2) where each cue should be at θ3 (NaN where no history)."""
-        return self._uv[1] + self._slope * (theta3 - self._theta[1])[..., None]
+        t = self._tracks
+        return t[..., NEWEST_U:NEWEST_THETA] + t[..., SLOPE_U:] * (theta3 - t[..., NEWEST_THETA])[..., None]
 
     def filter(self, sample: VisualSample, b_jump: Callable[[], np.ndarray | None] = lambda: None,
                ) -> tuple[VisualSample, list[tuple[int, float]]]:
@@ -53,50 +126,19 @@ class CueGate:
         b_jump() (n_cam, 2) px: B's image in this sample less where the controller expected it (None when it
         has no expectation); asked for only when some camera's cues all jumped alike."""
         uv = sample.cues_uv
-        theta3 = sample.encoders.theta3
-        seen = np.isfinite(uv[..., 0])
-        offset = uv - self.predict(theta3)
-        far = seen & (np.hypot(offset[..., 0], offset[..., 1]) > self.gate_px)  # NaN history: not far
-        moved = self._moved_cameras(far, seen, offset, b_jump)
-        self._rejected = np.where(far, self._rejected + 1, 0)
-        restart = far & (self._rejected >= self.reset_frames)
-        for j in moved:
-            restart[j] = seen[j]
-        accept = seen & (~far | restart)
-        reject = seen & ~accept
-        self.rejections += int(reject.sum())
-        # The rate is re-taken, and the sighting becomes the anchor, once it is BASE_RAD from the anchor (or
-        # there is none: a first sighting or a restart, which keeps the rate: the arm may be moving).
-        d_theta = theta3 - self._theta[0]
-        anchor = accept & (restart | ~(np.abs(d_theta) < BASE_RAD))  # NaN anchor: a new one
-        rated = anchor & ~restart & np.isfinite(d_theta)
-        rate = (uv - self._uv[0]) / np.where(rated, d_theta, 1.0)[..., None]
-        self._slope = np.where(rated[..., None], rate, self._slope)
-        self._uv[0] = np.where(anchor[..., None], uv, self._uv[0])
-        self._theta[0] = np.where(anchor, theta3, self._theta[0])
-        self._uv[1] = np.where(accept[..., None], uv, self._uv[1])
-        self._theta[1] = np.where(accept, theta3, self._theta[1])
-        self._rejected[restart] = 0
-        report = [(j, sample.t_taken) for j in moved]
+        theta3 = float(sample.encoders.theta3)
+        args = (uv, theta3, self._tracks, self._rejected, self.gate_px, self.reset_frames)
+        done, reject, candidate, common = _step(*args, self._none_moved, True)
+        report = []
+        if not done:  # some camera's cues all jumped alike: it moved if B jumped with them
+            jump = b_jump()
+            moved = np.zeros_like(candidate)
+            for j in np.flatnonzero(candidate):
+                moved[j] = jump is not None and bool(np.isfinite(jump[j]).all()) and (
+                    math.hypot(*(jump[j] - common[j])) <= max(self.gate_px, 0.2 * math.hypot(*common[j])))
+            report = [(int(j), sample.t_taken) for j in np.flatnonzero(moved)]
+            _, reject, _, _ = _step(*args, moved, False)
         if not reject.any():
             return sample, report
+        self.rejections += int(reject.sum())
         return sample._replace(cues_uv=np.where(reject[..., None], np.nan, uv)), report
-
-    def _moved_cameras(self, far: np.ndarray, seen: np.ndarray, offset: np.ndarray,
-                       b_jump: Callable[[], np.ndarray | None]) -> list[int]:
-        """Cameras whose every seen cue (≥ 2) is far with one common displacement that B's jump matches."""
-        out = []
-        jump = None
-        for j in range(far.shape[0]):
-            if seen[j].sum() < 2 or not np.all(far[j][seen[j]]):
-                continue
-            d = offset[j][seen[j]]
-            common = np.median(d, axis=0)
-            if not np.all(np.hypot(*(d - common).T) <= self.gate_px):
-                continue
-            jump = b_jump() if jump is None else jump
-            if jump is None or not np.isfinite(jump[j]).all():
-                continue
-            if np.hypot(*(jump[j] - common)) <= max(self.gate_px, 0.2 * float(np.hypot(*common))):
-                out.append(j)
-        return out
