@@ -114,6 +114,18 @@ def test_a_step_lost_in_the_noise_is_refused():
     assert ref.refused == 1 and ref.jacobian(J_nom, P_KB) is J_nom
 
 
+def test_a_step_of_few_encoder_counts_is_refused():
+    """Quantised wheel encoders (2048 counts: 3.07 mrad) know a step's wheel turns to within a count: a step
+    of 10 counts is refused (min_snr 20), one of 40 counts is used, whatever the images say. Platform-free
+    case of `[faults] encoder_counts = 2048`, where 10 of 200 default trials ended `unconverged` before."""
+    J_true, J_nom, _ = _problem(np.random.default_rng(1), 0.1)
+    count = 2.0 * np.pi / 2048
+    for n_counts, used in ((10, False), (40, True)):
+        s = np.array([n_counts * count, n_counts * count])
+        ref = SecantJacobian(min_snr=20.0)
+        assert ref.update(J_nom, P_KB, SecantStep(s, J_true @ s, 0.001, count_rad=count), I4) is used
+
+
 def test_correction_is_bounded_and_degenerate_updates_are_refused():
     """A wild measurement moves J by at most max_correction·‖J_nom‖; one that would make J's columns
     parallel (condition number up more than tenfold) is refused."""

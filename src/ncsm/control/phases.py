@@ -517,7 +517,8 @@ class Look:
         if ctx.refinement is None or before is None:
             return False
         step = SecantStep(s=enc.wheel_angles - before.wheel_angles, y=(b - before.b_uv).ravel(),
-                          noise_px=math.hypot(before.standard_error, se))  # of a difference of two means
+                          noise_px=math.hypot(before.standard_error, se),  # of a difference of two means
+                          count_rad=ctx.wheel_count)
         return ctx.refinement.update(ctx.model_jacobian(before.p_KB), before.p_KB, step, before.P)
 
     def hold_until(self, ctx: Context, t: float) -> float:

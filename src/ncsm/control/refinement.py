@@ -47,6 +47,7 @@ class SecantStep:
     s: np.ndarray  # (2,) wheel turns (encoders), rad
     y: np.ndarray  # (2·n_cam,) change of B's averaged images, px
     noise_px: float  # standard error of one coordinate of y (both looks' combined), px
+    count_rad: float = 0.0  # the wheel encoders' resolution: s is known to within one count, rad
 
 
 class SecantJacobian:
@@ -80,8 +81,9 @@ class SecantJacobian:
         s = step.s
         ss = float(s @ s)
         predicted = P @ (J @ s)
-        if ss == 0.0 or float(np.max(np.abs(predicted))) < self.min_snr * step.noise_px:
-            self.refused += 1  # the step's signal would be mostly noise
+        if (ss == 0.0 or float(np.max(np.abs(predicted))) < self.min_snr * step.noise_px
+                or float(np.max(np.abs(s))) < self.min_snr * step.count_rad):
+            self.refused += 1  # the step's signal (in its images, or in its encoder counts) would be mostly noise
             return False
         E = (J - J_nom) + np.outer(P.T @ (P @ step.y - predicted), s) / ss
         bound = self.max_correction * float(np.linalg.norm(J_nom))
