@@ -109,8 +109,8 @@ class CSMManeuver:
             s, cameras = ctx.gate.filter(s, lambda s=s: ctx.b_jump(s))
             gated.append(s)
             moved += [f"{ctx.belief.camera_names[j]} at {since:.2f} s" for j, since in cameras]
-            for j, _ in cameras:
-                if self.recovers:
+            if self.recovers:
+                for j, _ in cameras:
                     ctx.est.forget(j)  # its samples describe the camera before it moved
             ctx.est.add(s)
             if s.sees_target:

@@ -115,7 +115,7 @@ class Context:
     resweeps: int = 0  # sweeps after a camera moved
     theta3_count: float = 0.0  # rad: the arm encoder's resolution as its readings show it (0 until a step is seen)
     wheel_count: float = 0.0  # rad: the wheel encoders' resolution, likewise
-    _read: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))  # the previous readings: wheels, θ3
+    _read: tuple[float, float, float] = (math.nan, math.nan, math.nan)  # the previous readings: wheels, θ3
     log: dict[str, list] = field(default_factory=lambda: {"t": [], "error_px": [], "delta": [], "phase": []})
 
     @property
@@ -125,11 +125,12 @@ class Context:
     def read_encoders(self, enc: Encoders) -> None:
         """Learn the encoders' resolution from their readings: the smallest change between two of them (a
         counter changes by whole counts; exact readings by less than any tolerance)."""
-        now = np.array([enc.wheel_angles[0], enc.wheel_angles[1], enc.theta3])
-        d = np.abs(now - self._read)
-        self.wheel_count = _smallest_step(self.wheel_count, d[:2])
-        self.theta3_count = _smallest_step(self.theta3_count, d[2:])
-        self._read = now
+        # Plain floats: this runs at every controller call.
+        w1, w2 = enc.wheel_angles.tolist()
+        r1, r2, r3 = self._read
+        self.wheel_count = _smallest_step(_smallest_step(self.wheel_count, abs(w1 - r1)), abs(w2 - r2))
+        self.theta3_count = _smallest_step(self.theta3_count, abs(enc.theta3 - r3))
+        self._read = (w1, w2, enc.theta3)
 
     def arm_tolerance(self) -> float:
         """How close θ3 must come to its goal (rad): ``engage_tolerance_deg``, or one count of the encoder if
@@ -252,13 +253,9 @@ class Phase(Protocol):
     def hold_until(self, ctx: Context, t: float) -> float: ...
 
 
-def _smallest_step(count: float, steps: np.ndarray) -> float:
-    """The smaller of ``count`` (0: none seen yet) and the non-zero ``steps``."""
-    seen = steps[steps > 0.0]
-    if seen.size == 0:
-        return count
-    smallest = float(seen.min())
-    return smallest if count == 0.0 else min(count, smallest)
+def _smallest_step(count: float, step: float) -> float:
+    """The smaller of ``count`` (0: none seen yet) and ``step`` if it is a change (> 0; NaN: no reading yet)."""
+    return step if step > 0.0 and (count == 0.0 or step < count) else count
 
 
 def _plan_end(ctx: Context) -> float:
