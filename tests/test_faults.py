@@ -204,3 +204,16 @@ def test_the_maneuver_copes_with_each_fault_on_its_own(name):
         assert d["cue_rejections"] > 100  # measured 289 of ≈ 6000 cue detections (5 %: ≈ 300)
     if "encoder" in name or "jitter" in name:
         assert d["cue_rejections"] == 0  # a clean run: the gate must not bite
+
+
+def test_a_late_re_solve_does_not_carry_the_arm_past_its_goal():
+    """Trial 109 of the 20 % dropped-frames sweep: a re-solve arrived late in the engagement, nearer than the
+    plan's goal, while the arm still moved toward it; the upgraded quintic, keeping its remaining time, passed
+    θ3* and put the tip 13.5 mm into the surface (``unsafe``; 1.02 mm on trial 43). The upgrade now stops in
+    time (``Quintic.replan``): engaged, 0.05 mm deep (measured)."""
+    spec = load_spec(Path(__file__).parents[1] / "scenarios" / "sweep_default.toml", 110, 0,
+                     ["faults.frame_drop=0.2"])
+    ((_, sc),) = list(trial_scenarios(spec, [109]))
+    rec = result_record(simulate(sc))
+    assert rec["status"] == "engaged", rec["message"]
+    assert rec["penetration_mm"] < 0.2

@@ -205,6 +205,19 @@ def test_time_limit_truncates_with_a_timeout_record():
     assert info["record"]["status"] == "timeout" and info["record"]["time_s"] == pytest.approx(0.5)
 
 
+def test_an_episode_that_drives_the_tip_into_the_wall_ends_unsafe():
+    """Straight at the wall with the arm raised: the tip passes the surface's plane about 0.4 m on; the episode
+    runs to its time limit and is judged like a run (``ncsm.safety``): unsafe, in the info and the record."""
+    env = _make(run={"duration_s": 3.0}, start={"distance": 1.0, "bearing_deg": 0.0, "heading_deg": 0.0})
+    env.reset(seed=0)
+    for _k in range(300):
+        _obs, _reward, terminated, truncated, info = env.step(np.array([0.5, 0.5, 0.0]))
+        if terminated or truncated:
+            break
+    assert truncated and info["status"] == "unsafe" == info["record"]["status"]
+    assert info["record"]["penetration_mm"] > 1.0
+
+
 def _wrappers(env: gymnasium.Env) -> list:
     out = []
     while isinstance(env, gymnasium.Wrapper):

@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ncsm.belief import make_belief
+from ncsm.control import phases
 from ncsm.control.base_geometry import arc_to_target, image_jacobian
 from ncsm.control.base_strategies import saturate
 from ncsm.control.camera_models import CameraSpaceEstimator
@@ -26,7 +27,7 @@ from ncsm.scenario import Model, Scenario
 from ncsm.sensors.camera import CameraModel, camera_table, project
 from ncsm.sensors.vision import Encoders, VisualSample
 from ncsm.sim import simulate
-from ncsm.trajectory import Quintic
+from ncsm.trajectory import MIN_PLAN_S, Quintic, no_overshoot_duration
 
 SC = Scenario()
 R, B_TRACK = SC.platform.wheel_radius, SC.platform.track
@@ -69,6 +70,29 @@ def test_plan_upgrade_is_continuous_to_second_derivative(q0, v0, a0, q1, t_switc
     new = plan.replan(t_switch, q2, min_duration=0.2, max_rate=0.5)
     assert new.evaluate(t_switch) == pytest.approx(plan.evaluate(t_switch), abs=1e-9)
     assert new.evaluate(new.t0 + new.T) == pytest.approx((q2, 0.0, 0.0), abs=1e-9)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    q0=st.floats(-0.3, 0.8), v0=st.floats(-0.5, 0.5), a0=st.floats(-2, 2), q1=st.floats(-0.3, 0.8),
+    t_switch=st.floats(0.05, 0.95), dq=st.floats(-0.05, 0.05),
+)
+def test_plan_upgrade_never_passes_its_goal(q0, v0, a0, q1, t_switch, dq):
+    """A goal re-solved nearer while the plan moves toward it (the engagement's upgrades) is met without passing
+    it: past θ3* the tip is in the surface. Sampled at 1 ms over the new plan."""
+    plan = Quintic.between(0.0, 1.0, q0, v0, a0, q1)
+    q, _, _ = plan.evaluate(t_switch)
+    goal = q + dq
+    new = plan.replan(t_switch, goal, min_duration=0.0, max_rate=0.5)
+    theta = np.array([new.evaluate(t)[0] for t in np.arange(new.t0, new.t0 + new.T + 1e-3, 1e-3)])
+    h = goal - q  # dq as rounded (0 when the goal is where the plan is: moving, it must pass it)
+    beyond = (theta - goal) * np.sign(h) if h else np.zeros(1)
+    _, v, a = plan.evaluate(t_switch)
+    if no_overshoot_duration(h, v, a) >= MIN_PLAN_S:  # a stop in time is possible: no overshoot at all
+        assert beyond.max() <= 1e-9 * max(abs(h), 1e-3)
+    else:  # a goal almost reached at speed: passed by no more than the shortest plan's worth of motion
+        assert beyond.max() <= abs(v) * MIN_PLAN_S + abs(a) * MIN_PLAN_S**2
+    assert new.evaluate(new.t0 + new.T) == pytest.approx((goal, 0.0, 0.0), abs=1e-9)
 
 
 def test_saturation_keeps_curvature_and_limits():
@@ -178,3 +202,19 @@ def test_each_strategy_engages_default_scenario_within_table_1(base):
         stack.extend(gc.get_referents(o))
     truth = [SC.platform, SC.motors, SC.arm, SC.target, SC.vision, *SC.cameras]
     assert not any(id(t) in seen for t in truth)
+
+
+def test_no_coincidence_at_the_end_is_not_engaged_and_the_arm_retracts(monkeypatch):
+    """The engagement's last check, made to fail (no distance passes a bound of 0): the run ends ``unconverged``
+    saying why, and only after the arm went back to its rest, away from the surface. On the default scenario
+    the tip's image lies within 0.03 px of B's (measured 0.017 / 0.021 px), which passes the real bound."""
+    res = _run(SC)
+    ctl_rest = math.radians(SC.arm.limits_deg[1])  # B above the pivot: the raised rest
+    assert res.status == "engaged"
+    monkeypatch.setattr(phases, "COINCIDENCE_FACTOR", 0.0)
+    failed = _run(SC)
+    assert failed.status == "unconverged" and "no camera-space coincidence at the end" in failed.message
+    assert [p for _, p in failed.phases][-2:] == ["engage", "retract"]
+    assert failed.final.theta3 == pytest.approx(ctl_rest, abs=math.radians(0.05))
+    assert failed.time_s > res.time_s  # the retraction took its time before the run ended
+    assert failed.penetration_mm < 1.0

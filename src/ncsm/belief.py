@@ -44,8 +44,9 @@ class NominalArm:
         return min(max(math.asin(min(max(s, -1.0), 1.0)), lo), hi)
 
     def reach(self, z: float) -> float:
-        """x (m, in K) of the nominal tip when it is at height z (m): the arm plane's reach there."""
-        return float(self.tip(self.theta3_for_height(z))[0])
+        """x (m, in K) of the nominal tip when it is at height z (m): the arm plane's reach there (the x of
+        ``tip``, pivot + length·cos θ3, in closed form: the strategies ask at every frame)."""
+        return float(self.pivot[0]) + math.cos(self.theta3_for_height(z)) * self.length
 
 
 @dataclass(frozen=True)

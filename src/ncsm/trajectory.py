@@ -8,12 +8,15 @@ and its acceleration stay continuous through every upgrade.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ncsm.jit import kernel
+
+MIN_PLAN_S = 0.01  # s: the shortest re-plan (10 physics steps at the default dt; shorter ones overflow in T⁻⁵)
 
 
 @kernel
@@ -73,5 +76,26 @@ class Quintic:
         q, v, acc = self.evaluate(t)
         remaining = max(self.t0 + self.T - t, 0.0)
         T = max(remaining, min_duration, 1.875 * abs(goal - q) / max_rate + abs(v) / max_rate)
+        # Never past the goal: a plan still moving toward a goal that came nearer would overshoot it
+        # (into the surface, at the engagement) if it took its time; it stops in time instead, unless that
+        # takes less than MIN_PLAN_S (then it passes by at most about |θ̇|·MIN_PLAN_S).
+        T = max(min(T, no_overshoot_duration(goal - q, v, acc)), MIN_PLAN_S)
         return Quintic.between(t, T, q, v, acc, goal)
+
+
+def no_overshoot_duration(h: float, v0: float, acc0: float) -> float:
+    """The longest duration T (s) of a quintic from (0, v0, acc0) to (h, 0, 0) that does not pass h; inf when
+    every duration is safe, or none is (h = 0 while moving: the plan's rule decides). A quintic that passes h
+    arrives at it from beyond, with the third derivative 6(60h − 24 v0 T − 3 acc0 T²)/T³ of the wrong sign
+    at the end; T up to that polynomial's positive root leaves no overshoot (``tests/test_maneuver.py``
+    samples it)."""
+    if h == 0.0:
+        return math.inf
+    s = 1.0 if h > 0.0 else -1.0
+    H, V, A = abs(h), s * v0, s * acc0  # the goal ahead (H > 0)
+    disc = 576.0 * V * V + 720.0 * A * H
+    if disc < 0.0:
+        return math.inf
+    den = 24.0 * V + math.sqrt(disc)  # the root 120 H / den of 3A T² + 24 V T − 60 H, free of cancellation
+    return 120.0 * H / den if den > 0.0 else math.inf
 

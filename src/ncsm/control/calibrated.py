@@ -97,6 +97,12 @@ class NominalCameraModels:
                 row[c] = _on_row(self._traces[c], b_uv[c, 1])
         return self.locate(b_uv), closest, delta, theta, row
 
+    def coincidence_px(self, b_uv: np.ndarray, theta3: float, slack: float) -> None:
+        """None: this method has no camera-space criterion to check at the end. Its θ3* is the nominal arm's
+        inverse kinematics, and its nominal cameras need not agree with each other (with a 1° camera error the
+        nominal tip's image lies ≈ 12 px from B's in one of them while the method is sure it is there)."""
+        return None
+
     def solve_joint(self, b_uv: np.ndarray) -> float:
         """θ3* by the nominal arm's inverse kinematics at the triangulated B's height."""
         return self.b.arm.theta3_for_height(float(self.locate(b_uv)[2]))

@@ -355,6 +355,17 @@ class CameraSpaceEstimator:
             raise EstimationError("the camera models do not triangulate B")
         return p
 
+    def coincidence_px(self, b_uv: np.ndarray, theta3: float, slack: float) -> np.ndarray:
+        """(n_cam,) px: per camera, how near the tip's model image comes to B's image ``b_uv`` for a θ3 within
+        ``slack`` (rad) of ``theta3`` (an encoder reads the arm within a count): the distance to that stretch
+        of the trace, as a chord (its sag over a count, ≈ L·slack²/2, is below a micrometre)."""
+        assert self._traces is not None
+        T = self._traces
+        a, e = (T[:, 0] + T[:, 1] * math.cos(q) + T[:, 2] * math.sin(q) for q in (theta3 - slack, theta3 + slack))
+        b, d = b_uv - self._principal, e - a
+        s = np.clip(np.sum((b - a) * d, axis=1) / np.maximum(np.sum(d * d, axis=1), 1e-300), 0.0, 1.0)
+        return np.hypot(*(b - a - s[:, None] * d).T)
+
     def solve_joint(self, b_uv: np.ndarray) -> float:
         """θ3 that best puts the tip on B's image in all cameras (least squares over cameras)."""
         assert self._traces is not None

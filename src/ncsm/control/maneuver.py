@@ -21,7 +21,8 @@ base moves on it, and turns each phase's answer into a ``Command``.
    the terminal region, then retracts before the last base steps.
 4. engage: pure CSM for the arm: θ3* from camera-space coincidence in both
    cameras, a quintic toward it, re-estimation of C with each new sample,
-   re-solve, and a smooth upgrade of the plan.
+   re-solve, and a smooth upgrade of the plan that never passes θ3*; engaged only if the tip's image
+   then meets B's in every camera.
 ``[control] method = "calibrated"`` (the baseline, ``ncsm.control.calibrated``) runs the same
 phases with the nominal cameras and arm in place of the estimated C: no sweep and no probe (there is
 nothing to learn), the error is the nominal model's, θ3* its inverse kinematics.
@@ -30,8 +31,9 @@ rejected; a camera whose cues all jumped alike has moved, and CSM forgets that c
 sweeps the arm again (``SweepOut.resweep``), then approaches afresh. While B is hidden for more than a
 few frames the approaching cart stands and waits (``lost_frames`` bounds the wait).
 Ends with status ``engaged`` (the controller's own judgement), ``unconverged``
-(the base cannot meet the stop rule, with why), ``aborted`` or
-``lost-target``; the simulation's time limit gives ``timeout``.
+(the base cannot meet the stop rule, or no coincidence at the end, with why), ``aborted`` or
+``lost-target``, each of these three only after the arm has retracted to its rest (``Retract``);
+the simulation's time limit gives ``timeout``.
 """
 
 from __future__ import annotations
@@ -55,11 +57,13 @@ from ncsm.control.phases import (
     IdentifyLook,
     Move,
     Phase,
+    Retract,
     SweepOut,
     identification_moves,
 )
 from ncsm.control.refinement import SecantJacobian
 from ncsm.control.stopping import StopRule
+from ncsm.errors import EstimationError
 from ncsm.sensors.camera import camera_table
 from ncsm.sensors.vision import Encoders, VisualSample
 from ncsm.trajectory import Quintic
@@ -119,21 +123,37 @@ class CSMManeuver:
             else:
                 ctx.missing += 1
         samples = gated
+        if isinstance(self.phase, Retract):  # the end is decided: only the arm's retraction remains
+            return self._advance(t, encoders, samples)
         if moved and self.recovers:
             if ctx.resweeps >= MAX_RESWEEPS:
-                return self._command(t, (0.0, 0.0), "aborted", f"camera {', '.join(moved)} moved again after "
-                                     f"{ctx.resweeps} sweeps")
+                return self._fail(t, encoders, "aborted", f"camera {', '.join(moved)} moved again after "
+                                  f"{ctx.resweeps} sweeps")
             recovery = self._recover(t, encoders)
             if recovery is None:
-                return self._command(t, (0.0, 0.0), "aborted", f"camera {', '.join(moved)} moved near the "
-                                     "surface before the wheel radius was known: no way to back off")
+                return self._fail(t, encoders, "aborted", f"camera {', '.join(moved)} moved near the surface "
+                                  "before the wheel radius was known: no way to back off")
             self.phase = recovery
         if ctx.missing >= ctx.cfg.lost_frames and self.phase.needs_target:
-            return self._command(t, (0.0, 0.0), "lost-target",
-                                 f"B not detected in every camera for {ctx.missing} frames ({self.phase.label})")
-        step = self.phase.update(ctx, t, encoders, samples)
+            return self._fail(t, encoders, "lost-target",
+                              f"B not detected in every camera for {ctx.missing} frames ({self.phase.label})")
+        try:
+            return self._advance(t, encoders, samples)
+        except EstimationError as e:  # the models cannot go on: the arm leaves the target first
+            return self._fail(t, encoders, "aborted", f"estimation failed at t = {t:.3f} s: {e}")
+
+    def _advance(self, t: float, encoders: Encoders, samples: Sequence[VisualSample]) -> Command:
+        """The current phase's step as a Command; a failure ends through ``Retract``."""
+        step = self.phase.update(self.ctx, t, encoders, samples)
+        if step.status is not None and step.status != "engaged" and not isinstance(self.phase, Retract):
+            return self._fail(t, encoders, step.status, step.message)
         self.phase = step.next
         return self._command(t, step.rates, step.status, step.message)
+
+    def _fail(self, t: float, encoders: Encoders, status: str, message: str) -> Command:
+        """End with ``status``, once the cart stands and the arm is back at its rest (``Retract``)."""
+        self.phase = Retract.start(self.ctx, t, status, message)
+        return self._advance(t, encoders, ())
 
     def _recover(self, t: float, encoders: Encoders) -> Phase | None:
         """After a camera moved: a new sweep, once the cart has backed off straight if the arm's farthest

@@ -10,11 +10,12 @@ command stays valid without a new sample (``Command.hold_until``).
     SweepOut → SweepBack → [IdentifyLook ⇄ Move: pure CSM only] → Approach → Look ⇄ Move
                                         ↓ (once)
                            ProbeReach → ProbeSweep → ProbeRetract → Look ⇄ Move → Engage
+    any phase that fails → Retract (the arm back to its rest) → the status
 
 The baselines (``ncsm.control.calibrated``, ``ncsm.control.ibvs``) start at Approach and never probe;
 IBVS hands over from the approach to its own phases (IBVSReach → IBVSServo → IBVSLook ⇄ Move).
 Labels (``Command.phase``, records, plots): sweep, identify, approach, settle
-(a look), step (a move), probe, engage; ibvs (the IBVS baseline after its approach).
+(a look), step (a move), probe, engage, retract; ibvs (the IBVS baseline after its approach).
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ REST_CLEARANCE_M = 0.02  # m the arm's low rest keeps the tip short of its reach
 PROBE_MARGIN_M = 0.002  # m the probe's tip keeps from the surface beyond the base's remaining error
 ENGAGE_RESERVE_S = 8.0  # s kept for the engagement when deciding whether another step fits in the time limit
 SWEEP_CLEARANCE_M = 0.03  # m a new sweep keeps the farthest reach of the tip short of B's depth (≈ 3× its error)
+COINCIDENCE_FACTOR = 5.0  # the end's tip-to-B image distance may be this many times the last look's error (measured ≤ 1.9×)
 BLIND_FRAMES = 3  # frames without B the approach bridges on odometry; beyond, the cart stands until B is back
 
 
@@ -729,9 +731,45 @@ class Engage:
             ctx.theta3_goal = goal
             ctx.arm_plan = ctx.arm_plan.replan(t, goal, 0.0, ctx.cfg.arm_rate)
         tol = ctx.arm_tolerance()
-        if ctx.arm_plan.done(t) and abs(enc.theta3 - ctx.theta3_goal) <= tol and self.goal_change < tol:
-            return Step(NO_RATES, self, "engaged")
-        return Step(NO_RATES, self)
+        if not (ctx.arm_plan.done(t) and abs(enc.theta3 - ctx.theta3_goal) <= tol and self.goal_change < tol):
+            return Step(NO_RATES, self)
+        # Engaged only if the tip's image meets B's in every camera where the arm stands (the models may have
+        # changed since the last look judged the base): no closer than the looks could resolve, with margin.
+        d = ctx.est.coincidence_px(ctx.b_avg, enc.theta3, tol)
+        bound = COINCIDENCE_FACTOR * max(ctx.cfg.tolerance_px, ctx.last_error or 0.0)
+        if d is not None and d.max() > bound:
+            c = int(np.argmax(d))
+            return Step(NO_RATES, self, "unconverged", f"no camera-space coincidence at the end: the tip's image is "
+                        f"{d[c]:.3f} px from B's in camera {ctx.belief.camera_names[c]} (> {bound:.3f} px, "
+                        f"{COINCIDENCE_FACTOR:g} × the last look's error or tolerance_px)")
+        return Step(NO_RATES, self, "engaged")
+
+    def hold_until(self, ctx: Context, t: float) -> float:
+        return _plan_end(ctx) if not ctx.arm_plan.done(t) else -math.inf
+
+
+# ---------------------------------------------------------------- the end of a maneuver that failed
+
+
+class Retract:
+    """A maneuver that cannot go on (``aborted``, ``unconverged``, ``lost-target``) leaves the target safe: the
+    cart stands and the arm returns to its rest, on the side of θ3* where the tip's reach only shrinks; then
+    the maneuver ends with the status it was given."""
+
+    label, needs_target = "retract", False
+
+    def __init__(self, status: str, message: str) -> None:
+        self.status, self.message = status, message
+
+    @classmethod
+    def start(cls, ctx: Context, t: float, status: str, message: str) -> Retract:
+        ctx.arm_plan = ctx.arm_plan.replan(t, ctx.rest, 0.3, ctx.cfg.arm_rate)
+        return cls(status, message)
+
+    def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
+        if not ctx.arm_plan.done(t):
+            return Step(NO_RATES, self)
+        return Step(NO_RATES, self, self.status, self.message)
 
     def hold_until(self, ctx: Context, t: float) -> float:
         return _plan_end(ctx) if not ctx.arm_plan.done(t) else -math.inf

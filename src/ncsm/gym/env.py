@@ -324,6 +324,7 @@ class CameraSpaceReachEnv(gymnasium.Env):
         }
         if self._status is not None:
             info["record"] = result_record(self.result())
+            info["status"] = info["record"]["status"]  # as judged: "unsafe" when the tip went into the surface
         return info
 
 
