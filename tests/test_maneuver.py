@@ -19,6 +19,7 @@ from ncsm.control.base_strategies import saturate
 from ncsm.control.camera_models import CameraSpaceEstimator
 from ncsm.control.maneuver import CSMManeuver
 from ncsm.csm import distance_to_trace
+from ncsm.errors import EstimationError
 from ncsm.geometry import world_to_cart
 from ncsm.kinematics import advance_pose, arm_points, body_rates, tip_point, wheel_rates
 from ncsm.plant.builtin import BuiltinPlant
@@ -218,3 +219,17 @@ def test_no_coincidence_at_the_end_is_not_engaged_and_the_arm_retracts(monkeypat
     assert failed.final.theta3 == pytest.approx(ctl_rest, abs=math.radians(0.05))
     assert failed.time_s > res.time_s  # the retraction took its time before the run ended
     assert failed.penetration_mm < 1.0
+
+
+def test_an_estimate_that_fails_while_engaging_aborts_after_the_arm_retracts(monkeypatch):
+    """An EstimationError in a phase (here the engagement's first call) is the maneuver's failure, not the
+    simulation's: ``aborted`` with the estimator's reason, once the arm is back at its rest."""
+
+    def fail(self, ctx, t, enc, samples):
+        raise EstimationError("camera left: planted failure")
+
+    monkeypatch.setattr(phases.Engage, "update", fail)
+    res = _run(SC)
+    assert res.status == "aborted" and "estimation failed at t = " in res.message and "planted" in res.message
+    assert [p for _, p in res.phases][-1] == "retract"
+    assert res.final.theta3 == pytest.approx(math.radians(SC.arm.limits_deg[1]), abs=math.radians(0.05))

@@ -54,11 +54,15 @@ def cache_dir() -> Path:
 numba.config.CACHE_DIR = str(cache_dir())  # read when each kernel below is decorated
 
 
-WARM_MARKER = "warm"  # written into cache_dir() once a process has compiled every kernel (``compiled``)
+# Written into cache_dir() once a process has compiled every kernel (``compiled``). Numba keys its cache
+# entries by the source files' paths, so kernels compiled from one checkout are not found from another with
+# the same source: the marker names the checkout too (else sweep workers there would each compile).
+WARM_MARKER = "warm-" + hashlib.sha256(str(Path(__file__).resolve().parent).encode()).hexdigest()[:12]
 
 
 def compiled() -> bool:
-    """Whether this version's kernels are all in the disk cache (a process has marked it so)."""
+    """Whether this version's kernels, compiled from this checkout, are all in the disk cache (a process has
+    marked it so)."""
     return (cache_dir() / WARM_MARKER).exists()
 
 
