@@ -264,6 +264,11 @@ def _plan_end(ctx: Context) -> float:
     return ctx.arm_plan.t0 + ctx.arm_plan.T
 
 
+def _until_arm_arrives(ctx: Context, t: float) -> float:
+    """``hold_until`` of a phase that waits for the arm's plan: its end, then every call (−inf)."""
+    return _plan_end(ctx) if not ctx.arm_plan.done(t) else -math.inf
+
+
 def _last_taken(samples: Sequence[VisualSample]) -> float:
     return samples[-1].t_taken if samples else -math.inf
 
@@ -665,7 +670,7 @@ class ProbeReach:
         return Step(NO_RATES, ProbeSweep())
 
     def hold_until(self, ctx: Context, t: float) -> float:
-        return _plan_end(ctx) if not ctx.arm_plan.done(t) else -math.inf
+        return _until_arm_arrives(ctx, t)
 
 
 class ProbeSweep:
@@ -699,7 +704,7 @@ class ProbeRetract:
         return Step(NO_RATES, Look(t))
 
     def hold_until(self, ctx: Context, t: float) -> float:
-        return _plan_end(ctx) if not ctx.arm_plan.done(t) else -math.inf
+        return _until_arm_arrives(ctx, t)
 
 
 # ---------------------------------------------------------------- engagement: pure CSM for the arm
@@ -745,7 +750,7 @@ class Engage:
         return Step(NO_RATES, self, "engaged")
 
     def hold_until(self, ctx: Context, t: float) -> float:
-        return _plan_end(ctx) if not ctx.arm_plan.done(t) else -math.inf
+        return _until_arm_arrives(ctx, t)
 
 
 # ---------------------------------------------------------------- the end of a maneuver that failed
@@ -772,4 +777,4 @@ class Retract:
         return Step(NO_RATES, self, self.status, self.message)
 
     def hold_until(self, ctx: Context, t: float) -> float:
-        return _plan_end(ctx) if not ctx.arm_plan.done(t) else -math.inf
+        return _until_arm_arrives(ctx, t)
