@@ -6,6 +6,7 @@ from __future__ import annotations
 import gc
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,6 +21,7 @@ from ncsm.control.camera_models import CameraSpaceEstimator
 from ncsm.control.maneuver import CSMManeuver
 from ncsm.csm import distance_to_trace
 from ncsm.errors import EstimationError
+from ncsm.experiments.spec import load_spec, trial_scenarios
 from ncsm.geometry import world_to_cart
 from ncsm.kinematics import advance_pose, arm_points, body_rates, tip_point, wheel_rates
 from ncsm.plant.builtin import BuiltinPlant
@@ -30,6 +32,7 @@ from ncsm.sensors.vision import Encoders, VisualSample
 from ncsm.sim import simulate
 from ncsm.trajectory import MIN_PLAN_S, Quintic, no_overshoot_duration
 
+ROOT = Path(__file__).resolve().parents[1]
 SC = Scenario()
 R, B_TRACK = SC.platform.wheel_radius, SC.platform.track
 CAMS = tuple(CameraModel.from_config(c) for c in SC.cameras)
@@ -172,6 +175,29 @@ def test_no_bias_in_the_method_exact_models_no_noise():
     rec = result_record(_run(sc))
     assert rec["status"] == "engaged"
     assert rec["error_mm"]["norm"] < 0.05
+
+
+def _platform_trial_972(noise_px: float | None, **control) -> dict:
+    """Trial 972 of ``sweep_platforms.toml`` (arc; the nominal arm 1.94 % too long, σ = 0.26 px as drawn) with
+    ``noise_px`` (None: as drawn) and ``[control]`` overrides; its record."""
+    spec = load_spec(ROOT / "scenarios" / "sweep_platforms.toml", 973, 0, ["control.base=arc"])
+    ((_, sc),) = list(trial_scenarios(spec, [972]))
+    vision = sc.vision if noise_px is None else replace(sc.vision, noise_px=noise_px)
+    return result_record(simulate(replace(sc, vision=vision, control=replace(sc.control, **control))))
+
+
+def test_narrow_engagement_weighting_absorbs_the_arm_length_layout_error():
+    """A nominal arm-length error stretches the cues along the link, not across it, and no C maps that layout
+    exactly (docs/maneuver.md): a fit weighted over ±8° compromises and the tip comes out low. While the arm
+    engages, the bell narrows to ``engage_width_deg`` (3°) so the probe's samples near θ3* decide. Platform
+    trial 972, noise-free: |tangent_v| 0.232 mm with 8° throughout, 0.141 mm with 3°; as drawn (σ = 0.26 px)
+    it had engaged outside Table 1 (−0.504 mm), now −0.379 mm."""
+    wide = _platform_trial_972(0.0, engage_width_deg=8.0)["error_mm"]["tangent_v"]
+    narrow = _platform_trial_972(0.0)["error_mm"]["tangent_v"]
+    assert wide < -0.15  # the bias is there with the base's width (else this test shows nothing)
+    assert abs(narrow) < 0.75 * abs(wide)
+    drawn = _platform_trial_972(None)
+    assert drawn["status"] == "engaged" and abs(drawn["error_mm"]["tangent_v"]) < 0.5  # Table 1
 
 
 @pytest.mark.parametrize("base", ["servo-trace", "servo-horizontal", "arc"])

@@ -416,6 +416,10 @@ class Control:
     terminal_width_deg: float = fld(
         8.0, "deg", "width of the joint-space weighting around the terminal θ3", (0.1, 180.0)
     )
+    engage_width_deg: float = fld(
+        3.0, "deg", "width of that weighting while the arm engages (the probe's samples near θ3* then decide the "
+        "goal; a wider bell compromises on the arm's layout: docs/maneuver.md)", (0.1, 180.0)
+    )
     engage_tolerance_deg: float = fld(
         0.002, "deg", "engaged when θ3 and its latest re-solved goal agree within this", (1e-6, 10.0)
     )

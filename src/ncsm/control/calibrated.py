@@ -60,7 +60,7 @@ class NominalCameraModels:
         """Samples teach this method nothing; they are only counted (the record's ``samples_used``)."""
         self._samples += 1
 
-    def fit(self, theta3_terminal: float | None) -> None:
+    def fit(self, theta3_terminal: float | None, width: float | None = None) -> None:
         """Nothing to fit: the models are the prior calibration."""
 
     def calibrate_focal(self, theta3_terminal: float | None) -> None:

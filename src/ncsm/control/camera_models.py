@@ -291,15 +291,17 @@ class CameraSpaceEstimator:
         cam = self.b.cameras[c]
         return initial_from_camera(cam.R_KC, cam.p_KO, cam.focal_px, float(to_camera_frame(cam, ref)[2]))
 
-    def fit(self, theta3_terminal: float | None) -> None:
-        """Refit every camera's C (paper Γ*), weighted toward ``theta3_terminal`` and flattened at the tip there.
+    def fit(self, theta3_terminal: float | None, width: float | None = None) -> None:
+        """Refit every camera's C (paper Γ*), weighted toward ``theta3_terminal`` by a bell of ``width`` (rad;
+        None: the estimator's, ``terminal_width_deg``) and flattened at the tip there.
 
         Warm-started from the previous fits (their flattening states), which a refit after a few more
         samples barely moves. Raises EstimationError naming the camera that cannot be fitted."""
         ref = self._reference_at(theta3_terminal)
         arm = self.b.arm
         status, payload = _refit(self._Q, self._counts, self._theta3, self._n,
-                                 math.nan if theta3_terminal is None else theta3_terminal, self.width, self._lo,
+                                 math.nan if theta3_terminal is None else theta3_terminal,
+                                 self.width if width is None else width, self._lo,
                                  self._hi, self._origin, self.focal_px, ref, arm.pivot, arm.length, self._fitted,
                                  self._fit_C, self._depth_ref, self._u, self._axes, self._fit_traces)
         for c in range(len(status)):

@@ -159,12 +159,19 @@ class Context:
         self.log["delta"].append(delta)
         self.log["phase"].append(label)
 
-    def refit(self) -> None:
-        """Re-estimate C, weighted toward the terminal joint angle (the goal, else B's height)."""
+    def refit(self, width: float | None = None) -> None:
+        """Re-estimate C, weighted toward the terminal joint angle (the goal, else B's height) with a bell of
+        ``width`` (rad; None: ``terminal_width_deg``)."""
         theta_terminal = self.theta3_goal
         if theta_terminal is None and self.p_KB is not None:
             theta_terminal = self.belief.arm.theta3_for_height(float(self.p_KB[2]))
-        self.est.fit(theta_terminal)
+        self.est.fit(theta_terminal, width)
+
+    def engage_width(self) -> float:
+        """The weighting's width while the arm engages (rad, ``engage_width_deg``): by then the probe has put
+        samples near θ3*, and a narrow bell lets them decide the local layout of the arm that a wider fit
+        must compromise on (a nominal arm-length error stretches the cues along the link, not across it)."""
+        return math.radians(self.cfg.engage_width_deg)
 
     def judge(self, t: float, look_s: float, evidence: Evidence) -> Verdict:
         """The stop rule's verdict on a look that took ``look_s`` (s), with the deadline: when another look
@@ -199,12 +206,12 @@ class Context:
             self.rest = max(self.sweep_low, goal - below)
             self.arm_plan = self.arm_plan.replan(t, self.rest, 0.5, self.cfg.arm_rate)
 
-    def aim(self, b: np.ndarray) -> None:
-        """θ3* for B's image ``b`` (px, per camera), with C re-fitted at it: solve, re-fit weighted and
-        flattened at the new goal, solve again. The fit depends on where it is centred: judged at a goal
+    def aim(self, b: np.ndarray, width: float | None = None) -> None:
+        """θ3* for B's image ``b`` (px, per camera), with C re-fitted at it (``refit`` with ``width``): solve,
+        re-fit weighted and flattened at the new goal, solve again. The fit depends on where it is centred: judged at a goal
         left over from before the last base steps, the trace near B can be off by a tenth of a pixel."""
         self.theta3_goal = self.est.solve_joint(b)
-        self.refit()
+        self.refit(width)
         self.theta3_goal = self.est.solve_joint(b)
 
     def compensated_target(self, sample: VisualSample, enc: Encoders) -> np.ndarray:
@@ -723,14 +730,14 @@ class Engage:
     @classmethod
     def start(cls, ctx: Context, t: float) -> Engage:
         assert ctx.b_avg is not None
-        ctx.aim(ctx.b_avg)
+        ctx.aim(ctx.b_avg, ctx.engage_width())
         ctx.arm_plan = ctx.arm_plan.replan(t, ctx.theta3_goal, 0.5, ctx.cfg.arm_rate)
         return cls()
 
     def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
         assert ctx.b_avg is not None and ctx.theta3_goal is not None
         if samples:
-            ctx.refit()
+            ctx.refit(ctx.engage_width())
             goal = ctx.est.solve_joint(ctx.b_avg)
             self.goal_change = abs(goal - ctx.theta3_goal)
             ctx.theta3_goal = goal
