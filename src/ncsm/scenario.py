@@ -232,6 +232,24 @@ class PlantConfig:
     friction: float = fld(
         1.0, "1", "mujoco: wheel–ground sliding friction coefficient (so slip is physical)", (0.01, 10.0)
     )
+    slip_mu: float = fld(
+        0.0, "1", "builtin: wheel–ground traction coefficient μ; a wheel slides when it would need more than μ·m·g/2 "
+        "to roll (docs/dynamics.md §2.5); 0: the wheels never slip", (0.0, 10.0)
+    )
+    slip_burst_fraction: float = fld(
+        0.0, "1", "builtin: share of the time each wheel spends on yielding ground (slip bursts drawn from the "
+        "seed, independently per wheel)", (0.0, 0.9)
+    )
+    slip_burst_s: float = fld(1.0, "s", "builtin: mean duration of a burst (exponential)", (0.001, 1e4))
+    slip_burst_ratio: float = fld(
+        0.1, "1", "builtin: during a burst the ground under the wheel yields: it slips by this share of its rim "
+        "speed (σ = s·r·θ̇) while it grips", (0.0, 0.9)
+    )
+
+    @property
+    def slips(self) -> bool:
+        """Whether the built-in plant models traction (else the wheels roll without slip)."""
+        return self.slip_mu > 0.0 or self.slip_burst_fraction > 0.0
 
 
 @dataclass(frozen=True)
@@ -913,6 +931,9 @@ def _validate_cross(sc: Scenario) -> None:
     if f.camera_bump_deg != 0.0 and sc.vision.mode == "rendered" and sc.plant.engine == "mujoco":
         raise ScenarioError("faults.camera_bump_deg: not modelled for MuJoCo's rendered frames (its cameras are in "
                             "the model); use vision.mode = 'ideal' or plant.engine = 'builtin'")
+    if sc.plant.slips and sc.plant.engine == "mujoco":
+        which = "plant.slip_mu" if sc.plant.slip_mu > 0.0 else "plant.slip_burst_fraction"
+        raise ScenarioError(f"{which}: the built-in plant's traction model; MuJoCo's wheels slip by plant.friction")
     clearance = start_clearance_m(sc)
     if clearance <= 0.0:
         where = "start.pose" if sc.start.pose is not None else "start.distance"

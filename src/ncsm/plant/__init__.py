@@ -5,9 +5,10 @@ with exact discretisation of the linear electro-mechanical part. Derivation and
 assumptions: docs/dynamics.md.
 """
 
+import numpy as np
 from numpy.typing import ArrayLike
 
-from ncsm.plant.builtin import BuiltinPlant
+from ncsm.plant.builtin import BuiltinPlant, Traction
 from ncsm.plant.interface import EnergyLedger, Plant
 from ncsm.scenario import Scenario
 
@@ -18,7 +19,11 @@ def make_plant(scenario: Scenario, dt: float, pose0: ArrayLike, theta3_0: float)
         from ncsm.plant.mujoco_plant import MujocoPlant  # MuJoCo (and its GL) only when asked for
 
         return MujocoPlant(scenario, dt, pose0, theta3_0)
-    return BuiltinPlant(scenario.platform, scenario.motors, scenario.arm, dt, pose0, theta3_0)
+    traction = None
+    if scenario.plant.slips:  # the slip bursts' own stream of the run's seed (model, vision, faults come first)
+        rng = np.random.default_rng(np.random.SeedSequence(scenario.run.seed).spawn(4)[3])
+        traction = Traction.from_config(scenario.plant, scenario.run.duration_s, rng)
+    return BuiltinPlant(scenario.platform, scenario.motors, scenario.arm, dt, pose0, theta3_0, traction)
 
 
-__all__ = ["BuiltinPlant", "EnergyLedger", "Plant", "make_plant"]
+__all__ = ["BuiltinPlant", "EnergyLedger", "Plant", "Traction", "make_plant"]

@@ -41,6 +41,7 @@ properties read it (copies).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -56,6 +57,7 @@ from ncsm.plant.arm import (
     ARM_GRAVITY_RATE,
     ARM_RATE,
     ARM_VOLTAGE,
+    STANDARD_GRAVITY,
     arm_inertia,
     arm_loss_weight,
     arm_potential_energy,
@@ -67,10 +69,17 @@ from ncsm.plant.arm import (
 from ncsm.plant.discretize import exact_step
 from ncsm.plant.drives import joint_voltage, wheel_rate_voltage
 from ncsm.plant.dynamics import (
+    TRACTION_BODY,
+    TRACTION_CURRENTS,
+    TRACTION_RATES,
+    TRACTION_SIZE,
     WHEEL_CURRENTS,
     WHEEL_RATES,
     cart_kinetic_energy,
+    generalised_mass,
     magnetic_energy,
+    traction_loss_weights,
+    traction_system,
     wheel_loss_weights,
     wheel_system,
 )
@@ -85,7 +94,7 @@ from ncsm.plant.interface import (
     EnergyLedger,
     sane,
 )
-from ncsm.scenario import Arm, Motors, Platform
+from ncsm.scenario import Arm, Motors, PlantConfig, Platform
 from ncsm.trajectory import Quintic, quintic_at
 
 # Layout of the state vector.
@@ -97,7 +106,12 @@ THETA = 15  # 2 entries: wheel angles θ1, θ2 (rad)
 POSE = 17  # 3 entries: x, y, φ of K in W (m, m, rad)
 WORK, JOULE, FRICTION, STOP = 20, 21, 22, 23  # energy integrals (J)
 STEP = 24  # steps taken (an integer, exact in a float64 up to 2^53)
-OBS = 25  # OBS_SIZE entries: the observation (ncsm.plant.interface.OBS_*), written after every advance
+XS = 25  # TRACTION_SIZE entries: with slip, the traction ξ (ncsm.plant.dynamics.TRACTION_*)
+SLIDING = XS + TRACTION_SIZE  # 2 entries: 1.0 while wheel i slides, else 0.0
+CREEPING = SLIDING + 2  # 2 entries: 1.0 while wheel i is on a slip burst's yielding ground, else 0.0
+SLIP = CREEPING + 2  # energy dissipated by slipping contacts (J)
+BURST = SLIP + 1  # 2 entries: per wheel, the index of its first burst that has not ended
+OBS = BURST + 2  # OBS_SIZE entries: the observation (ncsm.plant.interface.OBS_*), written after every advance
 STATE_SIZE = OBS + OBS_SIZE
 
 # Layout of the maps vector: everything the step kernel needs besides the state, in one array (a kernel
@@ -111,28 +125,50 @@ PSI_A = 204  # (2, 6) ∫i3 of a step (A·s): free, held
 W_A = 216  # (2, 6, 6) arm's Joule energy of a step (J): free, held
 (SERVO_EVERY, SERVO_PERIOD, DT, VOLTAGE_LIMIT, RATE_KP, RATE_KI, KP, KI, KD, LO, HI, K_ARM, INERTIA_ARM, ARM_MASS,
  ARM_LENGTH, WHEEL_RADIUS, TRACK, PHI0) = range(288, 306)  # scalars: servo steps, s, s, V, gains, rad, N·m/A, …
-MAPS_SIZE = 306
+# With slip (``Traction``): a flag, μ, the bursts' slip ratio, the load N per wheel (N), the bursts' offset and
+# count per wheel, the generalised inverse mass diag(M)⁻¹ (4: 1/Jw, 1/Jw, 1/m, 1/(J + 2 I2)).
+TRACTION, MU, RATIO, LOAD, BURSTS, N_BURSTS = range(306, 312)
+INV_MASS = 312
+MAPS_SIZE = 316
+# The traction block at MAPS_SIZE (slip only): per mode (how wheel 1 meets the ground + 3 × wheel 2's:
+# dynamics.ROLL, CREEP, SLIDE) the (10, 10) transition, the rows of ∫θ̇ (2), ∫(v, ω) (2) and ∫(i1, i2) (2)
+# over a step, the Joule, friction and gripping-slip forms (3, 10, 10) and the rows of the gripping wheels'
+# ground forces averaged over the step (2: a wheel whose drive is about to push hard slides from the step it
+# starts pushing in, not one step late); then the bursts, per wheel K × (start, end) s.
+TR_PHI, TR_THETA, TR_BODY, TR_CHARGE, TR_W, TR_FORCES = 0, 100, 120, 140, 160, 460
+TR_MODE = 480
+N_MODES = 9
 
 
 # The step kernel indexes the state and maps vectors directly (offsets above): slicing them into views
 # inside the loop costs more than the arithmetic of a step.
 
 @kernel
-def _dot(m: Array, row: int, S: Array, x: int) -> float:
-    """Σ_i m[row + i] S[x + i] over six entries: a row of a map times one of the state's ξ."""
+def _dot(m: Array, row: int, S: Array, x: int, n: int = 6) -> float:
+    """Σ_i m[row + i] S[x + i] over n entries: a row of a map times one of the state's ξ."""
     total = 0.0
-    for i in range(6):
+    for i in range(n):
         total += m[row + i] * S[x + i]
     return total
 
 
 @kernel
-def _quadratic(m: Array, W: int, S: Array, x: int) -> float:
-    """ξᵀ W ξ for the (6, 6) W at m[W:] and ξ = S[x:x + 6]."""
+def _quadratic(m: Array, W: int, S: Array, x: int, n: int = 6) -> float:
+    """ξᵀ W ξ for the (n, n) W at m[W:] and ξ = S[x:x + n]."""
     total = 0.0
-    for i in range(6):
-        total += S[x + i] * _dot(m, W + 6 * i, S, x)
+    for i in range(n):
+        total += S[x + i] * _dot(m, W + n * i, S, x, n)
     return total
+
+
+@kernel
+def _transition_n(m: Array, Phi: int, S: Array, x: int, n: int) -> None:
+    """ξ ← Φ ξ in place, for the (n, n) Φ at m[Phi:] and ξ = S[x:x + n] (n ≤ 16)."""
+    out = np.empty(16)
+    for i in range(n):
+        out[i] = _dot(m, Phi + n * i, S, x, n)
+    for i in range(n):
+        S[x + i] = out[i]
 
 
 @kernel
@@ -150,7 +186,6 @@ def _advance(S: Array, m: Array, n: int, w1: float, w2: float, theta3_ref: float
     or a plan's 8 coefficients. Returns whether the state stayed sane (``ncsm.plant.interface.sane``)."""
     servo_every, dt, lo, hi = int(m[SERVO_EVERY]), m[DT], m[LO], m[HI]
     mass, length, inertia = m[ARM_MASS], m[ARM_LENGTH], m[INERTIA_ARM]
-    r, b = m[WHEEL_RADIUS], m[TRACK]
     A = XA  # the arm's ξ
     k0 = int(S[STEP])
     row = 0
@@ -178,17 +213,10 @@ def _advance(S: Array, m: Array, n: int, w1: float, w2: float, theta3_ref: float
                 ref, rate = min(max(ref, lo), hi), 0.0
             S[A + ARM_VOLTAGE], S[INT_A] = joint_voltage(ref, rate, S[A + ARM_ANGLE], S[A + ARM_RATE], S[INT_A], m[KP],
                                                          m[KI], m[KD], T, lim)
-        # Energy and wheel angles over the step, from its start state.
-        d1, d2 = _dot(m, PSI_THETA, S, XW), _dot(m, PSI_THETA + 6, S, XW)
-        S[THETA] += d1
-        S[THETA + 1] += d2
-        S[WORK] += S[XW + 4] * _dot(m, PSI_CHARGE, S, XW) + S[XW + 5] * _dot(m, PSI_CHARGE + 6, S, XW)
-        S[JOULE] += _quadratic(m, W_W, S, XW)
-        S[FRICTION] += _quadratic(m, W_W + 36, S, XW)
-        # Pose: the arc of this step's increments from its start heading; the heading from the wheel angles.
-        S[POSE], S[POSE + 1], _ = arc_step(S[POSE], S[POSE + 1], S[POSE + 2], d1, d2, r, b)
-        S[POSE + 2] = m[PHI0] - (r / b) * (S[THETA] - S[THETA + 1])
-        _transition(m, PHI_W, S, XW)
+        if m[TRACTION] > 0.0:
+            _traction_step(S, m, k * dt)
+        else:
+            _roll(S, m)
         # Arm: free, or held by the stop it starts on when the net torque and the rate push outward.
         held = 0
         th = S[A + ARM_ANGLE]
@@ -215,6 +243,156 @@ def _advance(S: Array, m: Array, n: int, w1: float, w2: float, theta3_ref: float
         S[STEP] = k + 1
     _observe(S)
     return sane(S[POSE], S[POSE + 1], S[POSE + 2], S[XA + ARM_ANGLE])
+
+
+@kernel
+def _roll(S: Array, m: Array) -> None:
+    """One step of the wheels rolling without slip: energy, wheel angles and pose from the step's start state."""
+    r, b = m[WHEEL_RADIUS], m[TRACK]
+    d1, d2 = _dot(m, PSI_THETA, S, XW), _dot(m, PSI_THETA + 6, S, XW)
+    S[THETA] += d1
+    S[THETA + 1] += d2
+    S[WORK] += S[XW + 4] * _dot(m, PSI_CHARGE, S, XW) + S[XW + 5] * _dot(m, PSI_CHARGE + 6, S, XW)
+    S[JOULE] += _quadratic(m, W_W, S, XW)
+    S[FRICTION] += _quadratic(m, W_W + 36, S, XW)
+    # Pose: the arc of this step's increments from its start heading; the heading from the wheel angles.
+    S[POSE], S[POSE + 1], _ = arc_step(S[POSE], S[POSE + 1], S[POSE + 2], d1, d2, r, b)
+    S[POSE + 2] = m[PHI0] - (r / b) * (S[THETA] - S[THETA + 1])
+    _transition(m, PHI_W, S, XW)
+
+
+@kernel
+def _grip_slip(S: Array, m: Array, i: int) -> float:
+    """a_i(s) · q̇ (m/s) of wheel i: its slip beyond the grip it has (s: the burst's ratio on yielding ground,
+    else 0; ``ncsm.plant.dynamics.contact_rows``). Zero while it grips; the sliding friction opposes it."""
+    side = 1.0 if i == 0 else -1.0
+    s = m[RATIO] if S[CREEPING + i] != 0.0 else 0.0
+    return (1.0 - s) * m[WHEEL_RADIUS] * S[XS + 2 + i] - S[XS + 4] + side * 0.5 * m[TRACK] * S[XS + 5]
+
+
+@kernel
+def _in_burst(S: Array, m: Array, i: int, t: float) -> bool:
+    """Whether wheel i is inside one of its slip bursts at t (s)."""
+    K = int(m[N_BURSTS])
+    base = int(m[BURSTS]) + 2 * K * i
+    p = int(S[BURST + i])
+    while p < K and m[base + 2 * p + 1] <= t:
+        p += 1
+    S[BURST + i] = p
+    return p < K and m[base + 2 * p] <= t
+
+
+@kernel
+def _mode_base(S: Array) -> int:
+    """Offset of the traction block's current mode (wheel 1's ROLL/CREEP/SLIDE + 3 × wheel 2's)."""
+    w1 = 2 if S[SLIDING] != 0.0 else int(S[CREEPING])
+    w2 = 2 if S[SLIDING + 1] != 0.0 else int(S[CREEPING + 1])
+    return MAPS_SIZE + TR_MODE * (w1 + 3 * w2)
+
+
+@kernel
+def _grip(S: Array, m: Array) -> None:
+    """The velocities q̇ = (θ̇1, θ̇2, v, ω) jump to meet every gripping wheel's constraint a_i(s) · q̇ = 0, by an
+    impulse at the contacts (along a_i(0)), as in a plastic impact: when a wheel grips again or its ground
+    starts or stops yielding. The kinetic energy lost is booked as slip loss."""
+    r, b = m[WHEEL_RADIUS], m[TRACK]
+    inv = m[INV_MASS:INV_MASS + 4]
+    rows_s, rows_0 = np.zeros((2, 4)), np.zeros((2, 4))
+    k = 0
+    for w in range(2):
+        if S[SLIDING + w] == 0.0:
+            side = 1.0 if w == 0 else -1.0
+            s = m[RATIO] if S[CREEPING + w] != 0.0 else 0.0
+            rows_s[k, w], rows_s[k, 2], rows_s[k, 3] = (1.0 - s) * r, -1.0, side * 0.5 * b
+            rows_0[k, w], rows_0[k, 2], rows_0[k, 3] = r, -1.0, side * 0.5 * b
+            k += 1
+    if k == 0:
+        return
+    q = S[XS + 2:XS + 6].copy()
+    before, after = 0.0, 0.0
+    for j in range(4):
+        before += 0.5 * q[j] * q[j] / inv[j]
+    G = np.zeros((k, k))
+    e = np.zeros(k)
+    for a in range(k):
+        for j in range(4):
+            e[a] += rows_s[a, j] * q[j]
+        for c in range(k):
+            for j in range(4):
+                G[a, c] += rows_s[a, j] * inv[j] * rows_0[c, j]
+    impulse = np.linalg.solve(G, e)
+    for j in range(4):
+        for a in range(k):
+            q[j] -= inv[j] * rows_0[a, j] * impulse[a]
+        after += 0.5 * q[j] * q[j] / inv[j]
+    S[XS + 2:XS + 6] = q
+    S[SLIP] += before - after
+
+
+@kernel
+def _traction_step(S: Array, m: Array, t: float) -> None:
+    """One step of traction-limited wheels (``Traction``; docs/dynamics.md §2.5): each wheel rolls, creeps on
+    a burst's yielding ground (slip ratio s), or slides. A gripping wheel slides when gripping through the
+    step would need more than μN on average; a sliding one feels μN against its slip beyond its grip and
+    grips again when that slip has come to zero. Each mode's step is exact (its own exponential map); the
+    mode is chosen at the step's start."""
+    X, n = XS, TRACTION_SIZE
+    r, b = m[WHEEL_RADIUS], m[TRACK]
+    fmax = m[MU] * m[LOAD]
+    for j in range(4):  # currents and wheel rates; then the held voltages
+        S[X + j] = S[XW + j]
+    S[X + 6], S[X + 7] = S[XW + 4], S[XW + 5]
+    changed = False
+    for i in range(2):
+        burst = 1.0 if _in_burst(S, m, i, t) else 0.0
+        if burst != S[CREEPING + i]:
+            S[CREEPING + i] = burst
+            changed = changed or S[SLIDING + i] == 0.0
+        if S[SLIDING + i] != 0.0 and math.isinf(fmax):  # μ = 0 set: no traction limit, it grips at once
+            S[SLIDING + i], S[X + 8 + i] = 0.0, 0.0
+            changed = True
+    if changed:
+        _grip(S, m)
+    for i in range(2):
+        if S[SLIDING + i] != 0.0:
+            S[X + 8 + i] = math.copysign(fmax, _grip_slip(S, m, i))
+    for _ in range(2):  # one wheel sliding changes what the other needs to grip
+        base = _mode_base(S)
+        changed = False
+        for i in range(2):
+            if S[SLIDING + i] == 0.0:
+                F = _dot(m, base + TR_FORCES + n * i, S, X, n)
+                if abs(F) > fmax:
+                    S[SLIDING + i] = 1.0
+                    S[X + 8 + i] = math.copysign(fmax, F)
+                    changed = True
+        if not changed:
+            break
+    base = _mode_base(S)
+    d1, d2 = _dot(m, base + TR_THETA, S, X, n), _dot(m, base + TR_THETA + n, S, X, n)
+    ds, dphi = _dot(m, base + TR_BODY, S, X, n), _dot(m, base + TR_BODY + n, S, X, n)
+    S[THETA] += d1
+    S[THETA + 1] += d2
+    S[WORK] += S[X + 6] * _dot(m, base + TR_CHARGE, S, X, n) + S[X + 7] * _dot(m, base + TR_CHARGE + n, S, X, n)
+    S[JOULE] += _quadratic(m, base + TR_W, S, X, n)
+    S[FRICTION] += _quadratic(m, base + TR_W + n * n, S, X, n)
+    # Slipping contacts dissipate Σ F σ: an exact form for the gripping ones; F ∫σ dt for a sliding one's held F
+    # (∫σ = r Δθ_i − the contact's ground travel).
+    S[SLIP] += _quadratic(m, base + TR_W + 2 * n * n, S, X, n)
+    S[SLIP] += S[X + 8] * (r * d1 - ds + 0.5 * b * dphi) + S[X + 9] * (r * d2 - ds - 0.5 * b * dphi)
+    # Pose: the arc of the ground's increments (as wheel angles that would have rolled them).
+    S[POSE], S[POSE + 1], S[POSE + 2] = arc_step(S[POSE], S[POSE + 1], S[POSE + 2], (ds - 0.5 * b * dphi) / r,
+                                                 (ds + 0.5 * b * dphi) / r, r, b)
+    _transition_n(m, base + TR_PHI, S, X, n)
+    regrip = False
+    for i in range(2):  # friction has brought the slip to zero (a wheel that just broke loose slips along F)
+        if S[SLIDING + i] != 0.0 and S[X + 8 + i] * _grip_slip(S, m, i) <= 0.0:
+            S[SLIDING + i], S[X + 8 + i] = 0.0, 0.0
+            regrip = True
+    if regrip:
+        _grip(S, m)
+    for j in range(4):
+        S[XW + j] = S[X + j]
 
 
 @kernel
@@ -246,8 +424,65 @@ def _maps(platform: Platform, motors: Motors, arm: Arm, dt: float) -> Array:
         motors.rate_ki, arm.kp, arm.ki, arm.kd, lo, hi, arm.gear_ratio * motors.torque_constant,
         arm_inertia(arm, motors), arm.mass, arm.length, platform.wheel_radius, platform.track, 0.0,
     )
+    m[INV_MASS:INV_MASS + 4] = 1.0 / np.diag(generalised_mass(platform, motors))
     m.setflags(write=False)
     return m
+
+
+@lru_cache(maxsize=16)
+def _traction_maps(platform: Platform, motors: Motors, dt: float, ratio: float) -> Array:
+    """The traction block (``TR_*`` layout, nine modes) of a platform: exact maps of each combination of the
+    wheels rolling, creeping at slip ratio ``ratio`` and sliding (``ncsm.plant.dynamics.traction_system``).
+    Read-only."""
+    blocks = []
+    for mode in range(N_MODES):
+        system, forces, slipping = traction_system(platform, motors, (mode % 3, mode // 3), ratio)
+        step = exact_step(system, dt, (*traction_loss_weights(platform, motors), slipping))
+        blocks += [step.transition.ravel(), step.integral[TRACTION_RATES].ravel(), step.integral[TRACTION_BODY].ravel(),
+                   step.integral[TRACTION_CURRENTS].ravel(), step.quadratic.ravel(), (forces @ step.integral / dt).ravel()]
+    out = np.concatenate(blocks)
+    assert out.size == N_MODES * TR_MODE
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True)
+class Traction:
+    """Traction-limited wheels: coefficient ``mu`` (inf: no limit; each driven wheel carries half the weight),
+    and per wheel its slip bursts ((K, 2) start, end in s; sorted, disjoint), during which the ground under
+    it yields at slip ratio ``ratio``."""
+
+    mu: float
+    ratio: float = 0.0
+    bursts: tuple[Array, Array] = (np.zeros((0, 2)), np.zeros((0, 2)))
+
+    @classmethod
+    def from_config(cls, plant: PlantConfig, duration_s: float, rng: np.random.Generator) -> Traction:
+        """From ``[plant] slip_*``: bursts drawn as an alternating renewal process per wheel (exponential
+        bursts of mean ``slip_burst_s``, gaps of mean ``slip_burst_s``·(1 − p)/p for a share p of the time),
+        over ``duration_s`` (s). Draws from ``rng`` only when bursts are asked for."""
+        mu = plant.slip_mu if plant.slip_mu > 0.0 else math.inf
+        p = plant.slip_burst_fraction
+        if p <= 0.0:
+            return cls(mu)
+        bursts = []
+        for _ in range(2):
+            rows, t = [], float(rng.exponential(plant.slip_burst_s * (1.0 - p) / p))
+            while t < duration_s:
+                d = float(rng.exponential(plant.slip_burst_s))
+                rows.append((t, t + d))
+                t += d + float(rng.exponential(plant.slip_burst_s * (1.0 - p) / p))
+            bursts.append(np.array(rows, dtype=float).reshape(-1, 2))
+        return cls(mu, plant.slip_burst_ratio, (bursts[0], bursts[1]))
+
+    def block(self) -> Array:
+        """The bursts as the maps' tail: per wheel K × (start, end), both wheels padded to one K with
+        never-reached bursts."""
+        K = max(len(w) for w in self.bursts)
+        out = np.full((2, K, 2), math.inf)
+        for i, w in enumerate(self.bursts):
+            out[i, :len(w)] = w
+        return out.ravel()
 
 
 _NO_PLAN = np.zeros(0)
@@ -256,7 +491,8 @@ _NO_TICKS = np.zeros((0, TICK_SIZE))
 
 
 class BuiltinPlant:
-    """Cart on flat ground without slip, two PI wheel-rate drives, a PID-driven arm joint.
+    """Cart on flat ground, two PI wheel-rate drives, a PID-driven arm joint; the wheels roll without slip
+    unless ``traction`` limits their grip (``Traction``: they slide, and the encoders disagree with the ground).
 
     Starts at rest at ``pose0`` (x, y, φ in W; m, m, rad) with the arm at
     ``theta3_0`` (rad, inside the limits) and zero currents. ``dt`` (s) must
@@ -264,7 +500,7 @@ class BuiltinPlant:
     """
 
     def __init__(self, platform: Platform, motors: Motors, arm: Arm, dt: float, pose0: ArrayLike,
-                 theta3_0: float) -> None:
+                 theta3_0: float, traction: Traction | None = None) -> None:
         ratio = 1.0 / (motors.servo_rate_hz * dt)
         if not dt > 0.0 or round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9:
             raise ValueError(f"dt = {dt} s must divide the servo period 1/servo_rate_hz = {1 / motors.servo_rate_hz} s")
@@ -274,6 +510,13 @@ class BuiltinPlant:
         self._platform, self._motors, self._arm = platform, motors, arm
         pose0 = np.array(pose0, dtype=float).reshape(3)
         self._maps = _maps(platform, motors, arm, float(dt)).copy()
+        if traction is not None:
+            bursts = traction.block()
+            self._maps = np.concatenate([self._maps, _traction_maps(platform, motors, float(dt), traction.ratio),
+                                         bursts])
+            self._maps[TRACTION], self._maps[MU], self._maps[RATIO] = 1.0, traction.mu, traction.ratio
+            self._maps[LOAD] = 0.5 * platform.mass * STANDARD_GRAVITY
+            self._maps[BURSTS], self._maps[N_BURSTS] = MAPS_SIZE + N_MODES * TR_MODE, bursts.size // 4
         self._maps[PHI0] = pose0[2]
         self._S = np.zeros(STATE_SIZE)
         self._S[XA + ARM_ANGLE] = theta3_0
@@ -362,14 +605,28 @@ class BuiltinPlant:
     @property
     def energy(self) -> EnergyLedger:
         """Energy bookkeeping since the start (J)."""
-        p, m, a, S = self._platform, self._motors, self._arm, self._S
+        a, S = self._arm, self._S
         return EnergyLedger(
             electrical_work=float(S[WORK]),
             resistive_loss=float(S[JOULE]),
             friction_loss=float(S[FRICTION]),
             stop_loss=float(S[STOP]),
-            kinetic=float(cart_kinetic_energy(self.wheel_rates, p, m)) + 0.5 * self._maps[INERTIA_ARM] * self.theta3_rate**2,
-            magnetic=float(magnetic_energy(self.currents, m)),
+            kinetic=self._cart_kinetic() + 0.5 * self._maps[INERTIA_ARM] * self.theta3_rate**2,
+            magnetic=float(magnetic_energy(self.currents, self._motors)),
             potential=arm_potential_energy(self.theta3, a.mass, a.length) - arm_potential_energy(self._theta3_0, a.mass,
                                                                                                    a.length),
+            slip_loss=float(S[SLIP]),
         )
+
+    def _cart_kinetic(self) -> float:
+        """Kinetic energy (J) of cart, wheels and rotors: from the wheel rates when they roll, else from
+        q̇ = (θ̇1, θ̇2, v, ω) with the generalised mass."""
+        if self._maps[TRACTION] == 0.0:
+            return float(cart_kinetic_energy(self.wheel_rates, self._platform, self._motors))
+        q = self._S[XS + 2:XS + 6]
+        return float(0.5 * np.sum(q * q / self._maps[INV_MASS:INV_MASS + 4]))
+
+    @property
+    def sliding(self) -> Array:
+        """(2,) whether each wheel slides now (bool); both False without slip."""
+        return self._S[SLIDING:SLIDING + 2] != 0.0

@@ -112,3 +112,81 @@ def wheel_loss_weights(platform: Platform, motors: Motors) -> tuple[Array, Array
     Q_c = np.zeros((6, 6))
     Q_c[WHEEL_RATES, WHEEL_RATES] = platform.wheel_damping * np.eye(2)
     return Q_R, Q_c
+
+
+# ---------------------------------------------------------------- traction-limited wheels (wheel slip)
+#
+# With slip the cart's own velocity (v, ω) is free of the wheel rates: generalised velocities
+# q̇ = (θ̇1, θ̇2, v, ω) with the diagonal mass matrix diag(Jw, Jw, m, J + 2 I2), Jw = I1 + N² J_rotor.
+# Wheel i's contact slides at σ_i = r θ̇i − v_i (v_1 = v − ωb/2 left, v_2 = v + ωb/2 right) = a_i(0) · q̇,
+# and the ground pushes the cart forward there with F_i: generalised force −a_i(0)ᵀ F_i (the wheel feels
+# −r F_i, the body F_i and its moment). A wheel grips in one of two ways: it rolls (σ_i = 0), or, on a
+# patch of yielding ground (a slip burst), it creeps at slip ratio s: σ_i = s r θ̇i, i.e. a_i(s) · q̇ = 0
+# with a_i(s) = ((1 − s) r, …); F_i is then the constraint force. A wheel that slides has F_i = ±μN
+# against its slip relative to its grip, a held input over the step.
+
+TRACTION_CURRENTS = slice(0, 2)  # A, (i1, i2)
+TRACTION_RATES = slice(2, 4)  # rad/s, (θ̇1, θ̇2)
+TRACTION_BODY = slice(4, 6)  # m/s, rad/s: (v, ω)
+TRACTION_VOLTAGES = slice(6, 8)  # V, held
+TRACTION_FORCES = slice(8, 10)  # N: the sliding wheels' ground forces F1, F2, held
+TRACTION_SIZE = 10
+ROLL, CREEP, SLIDE = 0, 1, 2  # how a wheel meets the ground
+
+
+def generalised_mass(platform: Platform, motors: Motors) -> Array:
+    """diag(Jw, Jw, m, J + 2 I2) (4, 4) of q̇ = (θ̇1, θ̇2, v, ω), in kg·m² and kg."""
+    spin = platform.wheel_inertia + motors.gear_ratio**2 * motors.rotor_inertia
+    return np.diag([spin, spin, platform.mass, platform.yaw_inertia + 2.0 * platform.wheel_yaw_inertia])
+
+
+def contact_rows(platform: Platform, ratio: float = 0.0) -> Array:
+    """(2, 4) a_i(s) with a_i(s) · q̇ = r θ̇i (1 − s) − v_i (m/s); at s = 0 wheel i's contact slip velocity σ_i."""
+    r, b = platform.wheel_radius, platform.track
+    return np.array([[(1.0 - ratio) * r, 0.0, -1.0, 0.5 * b], [0.0, (1.0 - ratio) * r, -1.0, -0.5 * b]])
+
+
+def traction_system(platform: Platform, motors: Motors, modes: tuple[int, int], ratio: float
+                    ) -> tuple[Array, Array, Array]:
+    """The traction model with wheel i meeting the ground as ``modes[i]`` (ROLL, CREEP at slip ratio
+    ``ratio``, or SLIDE with its F_i a held input), on ξ = (i1, i2, θ̇1, θ̇2, v, ω, V1, V2, F1, F2):
+    Ã (10, 10); the gripping wheels' ground forces F (2, 10), F = rows · ξ (N; zero rows for sliding
+    wheels); and the weight (10, 10) whose form is the power Σ F_i σ_i the gripping contacts dissipate (W).
+
+    Constraints A_s q̇ = 0 (rows a_i(s) of the gripping wheels), forces along A_0 = their a_i(0):
+    M q̈ = Q − A_0ᵀ F and A_s q̈ = 0 give F = (A_s M⁻¹ A_0ᵀ)⁻¹ A_s M⁻¹ Q."""
+    M = generalised_mass(platform, motors)
+    Minv = np.linalg.inv(M)
+    a0 = contact_rows(platform)
+    grip = [i for i in range(2) if modes[i] != SLIDE]
+    A0 = a0[grip]
+    As = np.array([contact_rows(platform, ratio if modes[i] == CREEP else 0.0)[i] for i in grip]).reshape(-1, 4)
+    R, L, k, c = motors.resistance, motors.inductance, motors.torque_constant * motors.gear_ratio, platform.wheel_damping
+    Q = np.zeros((4, TRACTION_SIZE))  # generalised forces as rows on ξ: motors, rolling friction, sliding F
+    Q[0, 0] = Q[1, 1] = k
+    Q[0, 2] = Q[1, 3] = -c
+    for i in range(2):
+        if modes[i] == SLIDE:
+            Q[:, 8 + i] = -a0[i]
+    forces = np.zeros((2, TRACTION_SIZE))
+    if grip:
+        forces[grip] = np.linalg.solve(As @ Minv @ A0.T, As @ Minv @ Q)
+    At = np.zeros((TRACTION_SIZE, TRACTION_SIZE))
+    At[0:2, 0:2] = -(R / L) * np.eye(2)
+    At[0:2, 2:4] = -(k / L) * np.eye(2)
+    At[0:2, 6:8] = np.eye(2) / L
+    At[2:6] = Minv @ (Q - a0.T @ forces)
+    sigma = np.zeros((2, TRACTION_SIZE))
+    sigma[:, 2:6] = a0
+    W = sum((np.outer(forces[i], sigma[i]) for i in grip), np.zeros((TRACTION_SIZE, TRACTION_SIZE)))
+    return At, forces, 0.5 * (W + W.T)
+
+
+def traction_loss_weights(platform: Platform, motors: Motors) -> tuple[Array, Array]:
+    """Q matrices (10, 10) on ξ of ``traction_system`` whose forms are the Joule power R Σ i² and the
+    friction power c Σ θ̇² (W)."""
+    Q_R = np.zeros((TRACTION_SIZE, TRACTION_SIZE))
+    Q_R[TRACTION_CURRENTS, TRACTION_CURRENTS] = motors.resistance * np.eye(2)
+    Q_c = np.zeros((TRACTION_SIZE, TRACTION_SIZE))
+    Q_c[TRACTION_RATES, TRACTION_RATES] = platform.wheel_damping * np.eye(2)
+    return Q_R, Q_c

@@ -61,6 +61,7 @@ class EnergyLedger:
     kinetic: float
     magnetic: float
     potential: float
+    slip_loss: float = 0.0  # work of the ground's friction on sliding wheels (built-in plant with slip)
 
     @property
     def stored(self) -> float:
@@ -69,8 +70,8 @@ class EnergyLedger:
 
     @property
     def dissipated(self) -> float:
-        """Resistive + friction + stop losses (J)."""
-        return self.resistive_loss + self.friction_loss + self.stop_loss
+        """Resistive + friction + stop + slip losses (J)."""
+        return self.resistive_loss + self.friction_loss + self.stop_loss + self.slip_loss
 
     @property
     def balance_error(self) -> float:
