@@ -237,13 +237,17 @@ class PlantConfig:
         "to roll (docs/dynamics.md §2.5); 0: the wheels never slip", (0.0, 10.0)
     )
     slip_burst_fraction: float = fld(
-        0.0, "1", "builtin: share of the time each wheel spends on yielding ground (slip bursts drawn from the "
-        "seed, independently per wheel)", (0.0, 0.9)
+        0.0, "1", "builtin: share of the time each wheel spends on soft ground (slip bursts drawn from the seed, "
+        "independently per wheel)", (0.0, 0.9)
     )
     slip_burst_s: float = fld(1.0, "s", "builtin: mean duration of a burst (exponential)", (0.001, 1e4))
     slip_burst_ratio: float = fld(
-        0.1, "1", "builtin: during a burst the ground under the wheel yields: it slips by this share of its rim "
-        "speed (σ = s·r·θ̇) while it grips", (0.0, 0.9)
+        0.1, "1", "builtin: during a burst the ground is soft: driving against its drag, the wheel slips by this "
+        "share of its rim speed (steady state)", (0.01, 0.9)
+    )
+    slip_burst_drag: float = fld(
+        0.5, "s/m", "builtin: soft ground's rolling resistance per unit load and hub speed (0.5: 0.1 × the load at "
+        "0.2 m/s)", (0.001, 100.0)
     )
 
     @property

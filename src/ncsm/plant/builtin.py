@@ -108,8 +108,8 @@ WORK, JOULE, FRICTION, STOP = 20, 21, 22, 23  # energy integrals (J)
 STEP = 24  # steps taken (an integer, exact in a float64 up to 2^53)
 XS = 25  # TRACTION_SIZE entries: with slip, the traction ξ (ncsm.plant.dynamics.TRACTION_*)
 SLIDING = XS + TRACTION_SIZE  # 2 entries: 1.0 while wheel i slides, else 0.0
-CREEPING = SLIDING + 2  # 2 entries: 1.0 while wheel i is on a slip burst's yielding ground, else 0.0
-SLIP = CREEPING + 2  # energy dissipated by slipping contacts (J)
+SOFT = SLIDING + 2  # 2 entries: 1.0 while wheel i is on a slip burst's soft ground, else 0.0
+SLIP = SOFT + 2  # energy the ground dissipated: slipping contacts, soft ground's drag, grip impacts (J)
 BURST = SLIP + 1  # 2 entries: per wheel, the index of its first burst that has not ended
 OBS = BURST + 2  # OBS_SIZE entries: the observation (ncsm.plant.interface.OBS_*), written after every advance
 STATE_SIZE = OBS + OBS_SIZE
@@ -125,19 +125,20 @@ PSI_A = 204  # (2, 6) ∫i3 of a step (A·s): free, held
 W_A = 216  # (2, 6, 6) arm's Joule energy of a step (J): free, held
 (SERVO_EVERY, SERVO_PERIOD, DT, VOLTAGE_LIMIT, RATE_KP, RATE_KI, KP, KI, KD, LO, HI, K_ARM, INERTIA_ARM, ARM_MASS,
  ARM_LENGTH, WHEEL_RADIUS, TRACK, PHI0) = range(288, 306)  # scalars: servo steps, s, s, V, gains, rad, N·m/A, …
-# With slip (``Traction``): a flag, μ, the bursts' slip ratio, the load N per wheel (N), the bursts' offset and
-# count per wheel, the generalised inverse mass diag(M)⁻¹ (4: 1/Jw, 1/Jw, 1/m, 1/(J + 2 I2)).
-TRACTION, MU, RATIO, LOAD, BURSTS, N_BURSTS = range(306, 312)
-INV_MASS = 312
-MAPS_SIZE = 316
-# The traction block at MAPS_SIZE (slip only): per mode (how wheel 1 meets the ground + 3 × wheel 2's:
-# dynamics.ROLL, CREEP, SLIDE) the (10, 10) transition, the rows of ∫θ̇ (2), ∫(v, ω) (2) and ∫(i1, i2) (2)
-# over a step, the Joule, friction and gripping-slip forms (3, 10, 10) and the rows of the gripping wheels'
+# With slip (``Traction``): a flag, μ, the soft ground's creep c_g and drag k_rr (N·s/m), the load N per wheel
+# (N), the bursts' offset and count per wheel, the generalised inverse mass diag(M)⁻¹ (4: 1/Jw, 1/Jw, 1/m,
+# 1/(J + 2 I2)).
+TRACTION, MU, CREEP, DRAG, LOAD, BURSTS, N_BURSTS = range(306, 313)
+INV_MASS = 313
+MAPS_SIZE = 317
+# The traction block at MAPS_SIZE (slip only): per mode (wheel 1's state + 4 × wheel 2's, a state being
+# sliding + 2 × on soft ground) the (10, 10) transition, the rows of ∫θ̇ (2), ∫(v, ω) (2) and ∫(i1, i2) (2)
+# over a step, the Joule, friction and ground-loss forms (3, 10, 10) and the rows of the gripping wheels'
 # ground forces averaged over the step (2: a wheel whose drive is about to push hard slides from the step it
 # starts pushing in, not one step late); then the bursts, per wheel K × (start, end) s.
 TR_PHI, TR_THETA, TR_BODY, TR_CHARGE, TR_W, TR_FORCES = 0, 100, 120, 140, 160, 460
 TR_MODE = 480
-N_MODES = 9
+N_MODES = 16
 
 
 # The step kernel indexes the state and maps vectors directly (offsets above): slicing them into views
@@ -262,12 +263,10 @@ def _roll(S: Array, m: Array) -> None:
 
 
 @kernel
-def _grip_slip(S: Array, m: Array, i: int) -> float:
-    """a_i(s) · q̇ (m/s) of wheel i: its slip beyond the grip it has (s: the burst's ratio on yielding ground,
-    else 0; ``ncsm.plant.dynamics.contact_rows``). Zero while it grips; the sliding friction opposes it."""
+def _slip(S: Array, m: Array, i: int) -> float:
+    """σ_i = r θ̇_i − (v ∓ ωb/2) (m/s): wheel i's contact slip (``ncsm.plant.dynamics.contact_rows``)."""
     side = 1.0 if i == 0 else -1.0
-    s = m[RATIO] if S[CREEPING + i] != 0.0 else 0.0
-    return (1.0 - s) * m[WHEEL_RADIUS] * S[XS + 2 + i] - S[XS + 4] + side * 0.5 * m[TRACK] * S[XS + 5]
+    return m[WHEEL_RADIUS] * S[XS + 2 + i] - S[XS + 4] + side * 0.5 * m[TRACK] * S[XS + 5]
 
 
 @kernel
@@ -284,78 +283,80 @@ def _in_burst(S: Array, m: Array, i: int, t: float) -> bool:
 
 @kernel
 def _mode_base(S: Array) -> int:
-    """Offset of the traction block's current mode (wheel 1's ROLL/CREEP/SLIDE + 3 × wheel 2's)."""
-    w1 = 2 if S[SLIDING] != 0.0 else int(S[CREEPING])
-    w2 = 2 if S[SLIDING + 1] != 0.0 else int(S[CREEPING + 1])
-    return MAPS_SIZE + TR_MODE * (w1 + 3 * w2)
+    """Offset of the traction block's current mode (each wheel: sliding + 2 × soft; wheel 1 + 4 × wheel 2)."""
+    w1 = int(S[SLIDING]) + 2 * int(S[SOFT])
+    w2 = int(S[SLIDING + 1]) + 2 * int(S[SOFT + 1])
+    return MAPS_SIZE + TR_MODE * (w1 + 4 * w2)
 
 
 @kernel
-def _grip(S: Array, m: Array) -> None:
-    """The velocities q̇ = (θ̇1, θ̇2, v, ω) jump to meet every gripping wheel's constraint a_i(s) · q̇ = 0, by an
-    impulse at the contacts (along a_i(0)), as in a plastic impact: when a wheel grips again or its ground
-    starts or stops yielding. The kinetic energy lost is booked as slip loss."""
+def _regrip(S: Array, m: Array, i: int, limit: float) -> bool:
+    """Sliding wheel i grips firm ground again if friction can do it: the impulse at the contacts that
+    brings every firm gripping wheel and i to σ = 0 (a plastic impact) must stay within ``limit`` (N·s,
+    μN·dt: what friction transmits in a step) at each. Applies it, books the kinetic energy it removes
+    as slip loss and returns True; else changes nothing."""
     r, b = m[WHEEL_RADIUS], m[TRACK]
     inv = m[INV_MASS:INV_MASS + 4]
-    rows_s, rows_0 = np.zeros((2, 4)), np.zeros((2, 4))
+    rows = np.zeros((2, 4))
     k = 0
     for w in range(2):
-        if S[SLIDING + w] == 0.0:
+        if w == i or (S[SLIDING + w] == 0.0 and S[SOFT + w] == 0.0):
             side = 1.0 if w == 0 else -1.0
-            s = m[RATIO] if S[CREEPING + w] != 0.0 else 0.0
-            rows_s[k, w], rows_s[k, 2], rows_s[k, 3] = (1.0 - s) * r, -1.0, side * 0.5 * b
-            rows_0[k, w], rows_0[k, 2], rows_0[k, 3] = r, -1.0, side * 0.5 * b
+            rows[k, w], rows[k, 2], rows[k, 3] = r, -1.0, side * 0.5 * b
             k += 1
-    if k == 0:
-        return
     q = S[XS + 2:XS + 6].copy()
-    before, after = 0.0, 0.0
-    for j in range(4):
-        before += 0.5 * q[j] * q[j] / inv[j]
     G = np.zeros((k, k))
     e = np.zeros(k)
     for a in range(k):
         for j in range(4):
-            e[a] += rows_s[a, j] * q[j]
+            e[a] += rows[a, j] * q[j]
         for c in range(k):
             for j in range(4):
-                G[a, c] += rows_s[a, j] * inv[j] * rows_0[c, j]
+                G[a, c] += rows[a, j] * inv[j] * rows[c, j]
     impulse = np.linalg.solve(G, e)
+    for a in range(k):
+        if abs(impulse[a]) > limit:
+            return False
+    before, after = 0.0, 0.0
     for j in range(4):
+        before += 0.5 * q[j] * q[j] / inv[j]
         for a in range(k):
-            q[j] -= inv[j] * rows_0[a, j] * impulse[a]
+            q[j] -= inv[j] * rows[a, j] * impulse[a]
         after += 0.5 * q[j] * q[j] / inv[j]
     S[XS + 2:XS + 6] = q
     S[SLIP] += before - after
+    S[SLIDING + i], S[XS + 8 + i] = 0.0, 0.0
+    return True
 
 
 @kernel
 def _traction_step(S: Array, m: Array, t: float) -> None:
-    """One step of traction-limited wheels (``Traction``; docs/dynamics.md §2.5): each wheel rolls, creeps on
-    a burst's yielding ground (slip ratio s), or slides. A gripping wheel slides when gripping through the
-    step would need more than μN on average; a sliding one feels μN against its slip beyond its grip and
-    grips again when that slip has come to zero. Each mode's step is exact (its own exponential map); the
-    mode is chosen at the step's start."""
+    """One step of traction-limited wheels (``Traction``; docs/dynamics.md §2.5). On firm ground a wheel rolls,
+    and slides when rolling through the step would need more than μN on average; a sliding wheel feels μN
+    against its slip and grips again once friction has brought the slip to zero (within what friction can
+    transmit in a step). On soft ground (a slip burst) it creeps, F = c_g σ, against the ground's drag, and
+    slides while c_g |σ| would exceed μN. Each mode's step is exact (its own exponential map); the mode is
+    chosen at the step's start."""
     X, n = XS, TRACTION_SIZE
     r, b = m[WHEEL_RADIUS], m[TRACK]
     fmax = m[MU] * m[LOAD]
+    limit = fmax * m[DT]
     for j in range(4):  # currents and wheel rates; then the held voltages
         S[X + j] = S[XW + j]
     S[X + 6], S[X + 7] = S[XW + 4], S[XW + 5]
-    changed = False
     for i in range(2):
-        burst = 1.0 if _in_burst(S, m, i, t) else 0.0
-        if burst != S[CREEPING + i]:
-            S[CREEPING + i] = burst
-            changed = changed or S[SLIDING + i] == 0.0
-        if S[SLIDING + i] != 0.0 and math.isinf(fmax):  # μ = 0 set: no traction limit, it grips at once
-            S[SLIDING + i], S[X + 8 + i] = 0.0, 0.0
-            changed = True
-    if changed:
-        _grip(S, m)
-    for i in range(2):
+        soft = 1.0 if _in_burst(S, m, i, t) else 0.0
+        sigma = _slip(S, m, i)
+        if soft == 0.0 and S[SOFT + i] != 0.0 and S[SLIDING + i] == 0.0 and sigma != 0.0:
+            S[SLIDING + i] = 1.0  # off the soft ground with a slip: friction has to take it away
+        S[SOFT + i] = soft
         if S[SLIDING + i] != 0.0:
-            S[X + 8 + i] = math.copysign(fmax, _grip_slip(S, m, i))
+            if soft != 0.0 and m[CREEP] * abs(sigma) <= fmax:
+                S[SLIDING + i], S[X + 8 + i] = 0.0, 0.0  # the creep can carry it: grips the soft ground
+            elif soft == 0.0 and math.isinf(fmax):
+                _regrip(S, m, i, math.inf)  # no traction limit: grips at once
+            else:
+                S[X + 8 + i] = math.copysign(fmax, sigma)
     for _ in range(2):  # one wheel sliding changes what the other needs to grip
         base = _mode_base(S)
         changed = False
@@ -376,21 +377,17 @@ def _traction_step(S: Array, m: Array, t: float) -> None:
     S[WORK] += S[X + 6] * _dot(m, base + TR_CHARGE, S, X, n) + S[X + 7] * _dot(m, base + TR_CHARGE + n, S, X, n)
     S[JOULE] += _quadratic(m, base + TR_W, S, X, n)
     S[FRICTION] += _quadratic(m, base + TR_W + n * n, S, X, n)
-    # Slipping contacts dissipate Σ F σ: an exact form for the gripping ones; F ∫σ dt for a sliding one's held F
-    # (∫σ = r Δθ_i − the contact's ground travel).
+    # The ground's losses: an exact form for creeping contacts and soft ground's drag; F ∫σ dt for a sliding
+    # contact's held F (∫σ = r Δθ_i − the hub's travel).
     S[SLIP] += _quadratic(m, base + TR_W + 2 * n * n, S, X, n)
     S[SLIP] += S[X + 8] * (r * d1 - ds + 0.5 * b * dphi) + S[X + 9] * (r * d2 - ds - 0.5 * b * dphi)
     # Pose: the arc of the ground's increments (as wheel angles that would have rolled them).
     S[POSE], S[POSE + 1], S[POSE + 2] = arc_step(S[POSE], S[POSE + 1], S[POSE + 2], (ds - 0.5 * b * dphi) / r,
                                                  (ds + 0.5 * b * dphi) / r, r, b)
     _transition_n(m, base + TR_PHI, S, X, n)
-    regrip = False
-    for i in range(2):  # friction has brought the slip to zero (a wheel that just broke loose slips along F)
-        if S[SLIDING + i] != 0.0 and S[X + 8 + i] * _grip_slip(S, m, i) <= 0.0:
-            S[SLIDING + i], S[X + 8 + i] = 0.0, 0.0
-            regrip = True
-    if regrip:
-        _grip(S, m)
+    for i in range(2):  # on firm ground, friction has brought the slip through zero
+        if S[SLIDING + i] != 0.0 and S[SOFT + i] == 0.0 and S[X + 8 + i] * _slip(S, m, i) <= 0.0:
+            _regrip(S, m, i, limit)
     for j in range(4):
         S[XW + j] = S[X + j]
 
@@ -430,14 +427,16 @@ def _maps(platform: Platform, motors: Motors, arm: Arm, dt: float) -> Array:
 
 
 @lru_cache(maxsize=16)
-def _traction_maps(platform: Platform, motors: Motors, dt: float, ratio: float) -> Array:
-    """The traction block (``TR_*`` layout, nine modes) of a platform: exact maps of each combination of the
-    wheels rolling, creeping at slip ratio ``ratio`` and sliding (``ncsm.plant.dynamics.traction_system``).
-    Read-only."""
+def _traction_maps(platform: Platform, motors: Motors, dt: float, creep: float, drag: float) -> Array:
+    """The traction block (``TR_*`` layout, sixteen modes) of a platform: exact maps of each combination of
+    the wheels gripping or sliding on firm or soft ground (creep c_g, drag k_rr in N·s/m;
+    ``ncsm.plant.dynamics.traction_system``). Read-only."""
     blocks = []
     for mode in range(N_MODES):
-        system, forces, slipping = traction_system(platform, motors, (mode % 3, mode // 3), ratio)
-        step = exact_step(system, dt, (*traction_loss_weights(platform, motors), slipping))
+        w = (mode % 4, mode // 4)
+        system, forces, ground = traction_system(platform, motors, (bool(w[0] & 1), bool(w[1] & 1)),
+                                                 (bool(w[0] & 2), bool(w[1] & 2)), creep, drag)
+        step = exact_step(system, dt, (*traction_loss_weights(platform, motors), ground))
         blocks += [step.transition.ravel(), step.integral[TRACTION_RATES].ravel(), step.integral[TRACTION_BODY].ravel(),
                    step.integral[TRACTION_CURRENTS].ravel(), step.quadratic.ravel(), (forces @ step.integral / dt).ravel()]
     out = np.concatenate(blocks)
@@ -448,13 +447,27 @@ def _traction_maps(platform: Platform, motors: Motors, dt: float, ratio: float) 
 
 @dataclass(frozen=True)
 class Traction:
-    """Traction-limited wheels: coefficient ``mu`` (inf: no limit; each driven wheel carries half the weight),
-    and per wheel its slip bursts ((K, 2) start, end in s; sorted, disjoint), during which the ground under
-    it yields at slip ratio ``ratio``."""
+    """Traction-limited wheels: coefficient ``mu`` > 0 (inf: no limit; each driven wheel carries half the
+    weight), and per wheel its slip bursts ((K, 2) start, end in s; sorted, disjoint): soft ground where the
+    wheel slips at the steady ratio ``ratio`` against a rolling resistance of ``drag`` (s/m) × load × hub
+    speed (docs/dynamics.md §2.5)."""
 
     mu: float
-    ratio: float = 0.0
+    ratio: float = 0.1
+    drag: float = 0.5
     bursts: tuple[Array, Array] = (np.zeros((0, 2)), np.zeros((0, 2)))
+
+    def __post_init__(self) -> None:
+        if not self.mu > 0.0:
+            raise ValueError(f"mu must be > 0 (inf: no traction limit), got {self.mu}")
+        if not 0.0 < self.ratio < 1.0 or not self.drag > 0.0:
+            raise ValueError(f"ratio must be in (0, 1) and drag > 0, got {self.ratio}, {self.drag}")
+
+    def ground(self, platform: Platform) -> tuple[float, float]:
+        """Soft ground's creep c_g and drag k_rr (N·s/m): k_rr = drag × mg/2, c_g = k_rr (1 − s)/s, so that
+        steady driving slips at ratio s (traction c_g σ balances the drag k_rr v, σ = s r θ̇, v = (1 − s) r θ̇)."""
+        k_rr = self.drag * 0.5 * platform.mass * STANDARD_GRAVITY
+        return k_rr * (1.0 - self.ratio) / self.ratio, k_rr
 
     @classmethod
     def from_config(cls, plant: PlantConfig, duration_s: float, rng: np.random.Generator) -> Traction:
@@ -473,7 +486,7 @@ class Traction:
                 rows.append((t, t + d))
                 t += d + float(rng.exponential(plant.slip_burst_s * (1.0 - p) / p))
             bursts.append(np.array(rows, dtype=float).reshape(-1, 2))
-        return cls(mu, plant.slip_burst_ratio, (bursts[0], bursts[1]))
+        return cls(mu, plant.slip_burst_ratio, plant.slip_burst_drag, (bursts[0], bursts[1]))
 
     def block(self) -> Array:
         """The bursts as the maps' tail: per wheel K × (start, end), both wheels padded to one K with
@@ -512,9 +525,9 @@ class BuiltinPlant:
         self._maps = _maps(platform, motors, arm, float(dt)).copy()
         if traction is not None:
             bursts = traction.block()
-            self._maps = np.concatenate([self._maps, _traction_maps(platform, motors, float(dt), traction.ratio),
-                                         bursts])
-            self._maps[TRACTION], self._maps[MU], self._maps[RATIO] = 1.0, traction.mu, traction.ratio
+            creep, drag = traction.ground(platform)
+            self._maps = np.concatenate([self._maps, _traction_maps(platform, motors, float(dt), creep, drag), bursts])
+            self._maps[TRACTION], self._maps[MU], self._maps[CREEP], self._maps[DRAG] = 1.0, traction.mu, creep, drag
             self._maps[LOAD] = 0.5 * platform.mass * STANDARD_GRAVITY
             self._maps[BURSTS], self._maps[N_BURSTS] = MAPS_SIZE + N_MODES * TR_MODE, bursts.size // 4
         self._maps[PHI0] = pose0[2]

@@ -118,12 +118,13 @@ def wheel_loss_weights(platform: Platform, motors: Motors) -> tuple[Array, Array
 #
 # With slip the cart's own velocity (v, ω) is free of the wheel rates: generalised velocities
 # q̇ = (θ̇1, θ̇2, v, ω) with the diagonal mass matrix diag(Jw, Jw, m, J + 2 I2), Jw = I1 + N² J_rotor.
-# Wheel i's contact slides at σ_i = r θ̇i − v_i (v_1 = v − ωb/2 left, v_2 = v + ωb/2 right) = a_i(0) · q̇,
-# and the ground pushes the cart forward there with F_i: generalised force −a_i(0)ᵀ F_i (the wheel feels
-# −r F_i, the body F_i and its moment). A wheel grips in one of two ways: it rolls (σ_i = 0), or, on a
-# patch of yielding ground (a slip burst), it creeps at slip ratio s: σ_i = s r θ̇i, i.e. a_i(s) · q̇ = 0
-# with a_i(s) = ((1 − s) r, …); F_i is then the constraint force. A wheel that slides has F_i = ±μN
-# against its slip relative to its grip, a held input over the step.
+# Wheel i's contact slips at σ_i = r θ̇i − v_i (its hub moves at v_1 = v − ωb/2 left, v_2 = v + ωb/2 right),
+# σ_i = a_i · q̇, and the ground pushes the cart forward there with F_i: generalised force −a_iᵀ F_i (the
+# wheel feels −r F_i, the body F_i and its moment). On firm ground a wheel rolls (σ_i = 0, F_i the constraint
+# force) or slides (F_i = ±μN against σ_i, a held input over the step). On soft ground (a slip burst) it
+# creeps, F_i = c_g σ_i (a compliant contact), and the ground drags its hub back with k_rr·v_i (rolling
+# resistance): steady driving then needs traction, and the wheel slips at the ratio s = σ/(r θ̇) with
+# c_g = k_rr (1 − s)/s. Both are passive (they only dissipate); beyond μN it slides there too.
 
 TRACTION_CURRENTS = slice(0, 2)  # A, (i1, i2)
 TRACTION_RATES = slice(2, 4)  # rad/s, (θ̇1, θ̇2)
@@ -131,7 +132,6 @@ TRACTION_BODY = slice(4, 6)  # m/s, rad/s: (v, ω)
 TRACTION_VOLTAGES = slice(6, 8)  # V, held
 TRACTION_FORCES = slice(8, 10)  # N: the sliding wheels' ground forces F1, F2, held
 TRACTION_SIZE = 10
-ROLL, CREEP, SLIDE = 0, 1, 2  # how a wheel meets the ground
 
 
 def generalised_mass(platform: Platform, motors: Motors) -> Array:
@@ -140,46 +140,61 @@ def generalised_mass(platform: Platform, motors: Motors) -> Array:
     return np.diag([spin, spin, platform.mass, platform.yaw_inertia + 2.0 * platform.wheel_yaw_inertia])
 
 
-def contact_rows(platform: Platform, ratio: float = 0.0) -> Array:
-    """(2, 4) a_i(s) with a_i(s) · q̇ = r θ̇i (1 − s) − v_i (m/s); at s = 0 wheel i's contact slip velocity σ_i."""
+def contact_rows(platform: Platform) -> Array:
+    """(2, 4) a_i with σ_i = a_i · q̇ (m/s): wheel i's contact slip velocity, rim speed less hub speed."""
     r, b = platform.wheel_radius, platform.track
-    return np.array([[(1.0 - ratio) * r, 0.0, -1.0, 0.5 * b], [0.0, (1.0 - ratio) * r, -1.0, -0.5 * b]])
+    return np.array([[r, 0.0, -1.0, 0.5 * b], [0.0, r, -1.0, -0.5 * b]])
 
 
-def traction_system(platform: Platform, motors: Motors, modes: tuple[int, int], ratio: float
-                    ) -> tuple[Array, Array, Array]:
-    """The traction model with wheel i meeting the ground as ``modes[i]`` (ROLL, CREEP at slip ratio
-    ``ratio``, or SLIDE with its F_i a held input), on ξ = (i1, i2, θ̇1, θ̇2, v, ω, V1, V2, F1, F2):
-    Ã (10, 10); the gripping wheels' ground forces F (2, 10), F = rows · ξ (N; zero rows for sliding
-    wheels); and the weight (10, 10) whose form is the power Σ F_i σ_i the gripping contacts dissipate (W).
+def hub_rows(platform: Platform) -> Array:
+    """(2, 4) h_i with v_i = h_i · q̇ (m/s): the forward speed of wheel i's hub."""
+    b = platform.track
+    return np.array([[0.0, 0.0, 1.0, -0.5 * b], [0.0, 0.0, 1.0, 0.5 * b]])
 
-    Constraints A_s q̇ = 0 (rows a_i(s) of the gripping wheels), forces along A_0 = their a_i(0):
-    M q̈ = Q − A_0ᵀ F and A_s q̈ = 0 give F = (A_s M⁻¹ A_0ᵀ)⁻¹ A_s M⁻¹ Q."""
+
+def traction_system(platform: Platform, motors: Motors, sliding: tuple[bool, bool], soft: tuple[bool, bool],
+                    creep: float, drag: float) -> tuple[Array, Array, Array]:
+    """The traction model on ξ = (i1, i2, θ̇1, θ̇2, v, ω, V1, V2, F1, F2) with wheel i sliding (its F_i a held
+    input) or gripping, on soft ground (creep ``creep`` = c_g and rolling resistance ``drag`` = k_rr, N·s/m)
+    or firm: Ã (10, 10); the gripping wheels' ground forces (2, 10), F = rows · ξ (N; zero rows for sliding
+    wheels); and the weight (10, 10) whose form is the power the ground dissipates at gripping contacts and
+    soft hubs (W; a sliding contact's F·σ is linear in ξ and booked apart).
+
+    Firm gripping rows A (σ_i = 0): M q̈ = Q − Aᵀ F and A q̈ = 0 give F = (A M⁻¹ Aᵀ)⁻¹ A M⁻¹ Q."""
     M = generalised_mass(platform, motors)
     Minv = np.linalg.inv(M)
-    a0 = contact_rows(platform)
-    grip = [i for i in range(2) if modes[i] != SLIDE]
-    A0 = a0[grip]
-    As = np.array([contact_rows(platform, ratio if modes[i] == CREEP else 0.0)[i] for i in grip]).reshape(-1, 4)
+    a, h = contact_rows(platform), hub_rows(platform)
     R, L, k, c = motors.resistance, motors.inductance, motors.torque_constant * motors.gear_ratio, platform.wheel_damping
-    Q = np.zeros((4, TRACTION_SIZE))  # generalised forces as rows on ξ: motors, rolling friction, sliding F
-    Q[0, 0] = Q[1, 1] = k
-    Q[0, 2] = Q[1, 3] = -c
-    for i in range(2):
-        if modes[i] == SLIDE:
-            Q[:, 8 + i] = -a0[i]
+    Q = np.zeros((4, TRACTION_SIZE))  # generalised forces as rows on ξ
+    Q[0, 0] = Q[1, 1] = k  # motor torques N Km i
+    Q[0, 2] = Q[1, 3] = -c  # rolling/bearing friction
     forces = np.zeros((2, TRACTION_SIZE))
-    if grip:
-        forces[grip] = np.linalg.solve(As @ Minv @ A0.T, As @ Minv @ Q)
+    W = np.zeros((TRACTION_SIZE, TRACTION_SIZE))
+    firm = [i for i in range(2) if not sliding[i] and not soft[i]]
+    for i in range(2):
+        if sliding[i]:
+            Q[:, 8 + i] = -a[i]
+        elif soft[i]:
+            forces[i, 2:6] = creep * a[i]
+            Q[:, 2:6] -= np.outer(a[i], forces[i, 2:6])
+            W[2:6, 2:6] += creep * np.outer(a[i], a[i])
+        if soft[i]:
+            Q[:, 2:6] -= drag * np.outer(h[i], h[i])
+            W[2:6, 2:6] += drag * np.outer(h[i], h[i])
+    if firm:
+        A = a[firm]
+        forces[firm] = np.linalg.solve(A @ Minv @ A.T, A @ Minv @ Q)
+        Q = Q - A.T @ forces[firm]
+        sigma = np.zeros((len(firm), TRACTION_SIZE))
+        sigma[:, 2:6] = A
+        V = sum(np.outer(forces[i], sigma[j]) for j, i in enumerate(firm))
+        W += 0.5 * (V + V.T)  # F σ with σ = 0 to rounding: kept so the ledger sees any
     At = np.zeros((TRACTION_SIZE, TRACTION_SIZE))
     At[0:2, 0:2] = -(R / L) * np.eye(2)
     At[0:2, 2:4] = -(k / L) * np.eye(2)
     At[0:2, 6:8] = np.eye(2) / L
-    At[2:6] = Minv @ (Q - a0.T @ forces)
-    sigma = np.zeros((2, TRACTION_SIZE))
-    sigma[:, 2:6] = a0
-    W = sum((np.outer(forces[i], sigma[i]) for i in grip), np.zeros((TRACTION_SIZE, TRACTION_SIZE)))
-    return At, forces, 0.5 * (W + W.T)
+    At[2:6] = Minv @ Q
+    return At, forces, W
 
 
 def traction_loss_weights(platform: Platform, motors: Motors) -> tuple[Array, Array]:
