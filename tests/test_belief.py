@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -16,7 +17,7 @@ def _truth_objects(sc: Scenario) -> list:
     """The true tables and every mutable or composite object inside them."""
     objs = []
     for table in (sc.platform, sc.motors, sc.arm, sc.target, sc.start, sc.vision, sc.faults, sc.model, sc.run,
-                  *sc.cameras):
+                  sc.plant, *sc.cameras):
         objs += [o for o in reachable(table).values() if not isinstance(o, (int, float, str, bool, type(None))) and o != ()]
     objs.append(sc)
     return objs
@@ -24,6 +25,7 @@ def _truth_objects(sc: Scenario) -> list:
 
 def test_no_truth_object_reachable_from_belief():
     sc = Scenario()
+    sc = replace(sc, plant=replace(sc.plant, slip_mu=0.6, slip_burst_fraction=0.2))  # the slip model is truth too
     belief = make_belief(sc, np.random.default_rng(0))
     reach = set(reachable(belief))
     leaked = [o for o in _truth_objects(sc) if id(o) in reach]
