@@ -234,7 +234,7 @@ class PlantConfig:
     )
     slip_mu: float = fld(
         0.0, "1", "builtin: wheel–ground traction coefficient μ; a wheel slides when it would need more than μ·m·g/2 "
-        "to roll (docs/dynamics.md §2.5); 0: the wheels never slip", (0.0, 10.0)
+        "to roll (docs/dynamics.md §2.5); 0: no traction limit", (0.0, 10.0)
     )
     slip_burst_fraction: float = fld(
         0.0, "1", "builtin: share of the time each wheel spends on soft ground (slip bursts drawn from the seed, "
