@@ -550,17 +550,20 @@ def test_docs_describe_every_column():
 
 
 def test_kernels_compile_in_the_parent_once_per_version(tmp_path, monkeypatch):
-    """``compile_kernels`` runs a maneuver of every base strategy and marks the cache warm; a warm cache
-    makes it return without running anything (so sweep workers never each compile)."""
+    """``compile_kernels`` runs a maneuver of every base strategy and a short drive on slipping and on uneven
+    ground, and marks the cache warm; a warm cache makes it return without running anything (so sweep
+    workers never each compile)."""
     from ncsm import jit
     from ncsm.experiments import runner
 
     monkeypatch.setattr(jit, "cache_dir", lambda: tmp_path / "numba-test")
     ran: list[str] = []
-    monkeypatch.setattr(runner, "simulate", lambda sc: ran.append(sc.control.base))
+    monkeypatch.setattr(runner, "simulate", lambda sc: ran.append(
+        "slip" if sc.plant.slips else "terrain" if sc.plant.terrain_amplitude_m > 0 else sc.control.base))
     lines: list[str] = []
     runner.compile_kernels(lines.append)
-    assert sorted(ran) == ["arc", "csm", "open-loop", "servo-horizontal", "servo-trace"] and len(lines) == 1
+    assert sorted(ran) == ["arc", "csm", "open-loop", "servo-horizontal", "servo-trace", "slip", "terrain"]
+    assert len(lines) == 1
     assert jit.compiled() and (tmp_path / "numba-test" / jit.WARM_MARKER).exists()
     runner.compile_kernels(lines.append)
-    assert len(ran) == 5 and len(lines) == 1  # warm: nothing run, nothing said
+    assert len(ran) == 7 and len(lines) == 1  # warm: nothing run, nothing said

@@ -23,6 +23,7 @@ import numpy as np
 
 from ncsm.geometry import world_to_cart
 from ncsm.kinematics import arm_points
+from ncsm.plant import make_terrain
 from ncsm.scenario import Scenario
 from ncsm.sensors.camera import CameraModel, project
 
@@ -52,7 +53,9 @@ def feasibility(scenario: Scenario) -> Feasibility:
     at the start."""
     arm = scenario.arm
     B_W = scenario.target.B
-    rise = (B_W[2] - arm.pivot[2]) / arm.length
+    terrain = make_terrain(scenario)  # on uneven ground the cart starts tilted: B where its cameras see it
+    B_K = world_to_cart(scenario.start_pose, B_W) if terrain is None else terrain.to_body(scenario.start_pose, B_W)
+    rise = (B_K[2] - arm.pivot[2]) / arm.length
     lo, hi = np.radians(arm.limits_deg)
     if not -1.0 <= rise <= 1.0 or not lo <= math.asin(rise) <= hi:
         return Feasibility(problems=(f"B at height {B_W[2]:.3f} m is out of the arm's reach (pivot at "
@@ -63,7 +66,6 @@ def feasibility(scenario: Scenario) -> Feasibility:
     a, b = max(lo, theta_star - window), min(hi, theta_star + window)
     theta = np.linspace(a, b, max(2, math.ceil(math.degrees(b - a) / STEP_DEG) + 1))
     cues_K = arm_points(theta, arm.pivot, np.asarray(arm.cues, dtype=float))  # (angles, cues, 3)
-    B_K = world_to_cart(scenario.start_pose, B_W)
     problems = []
     for j, cam in enumerate(scenario.cameras):
         model = CameraModel.from_config(cam)

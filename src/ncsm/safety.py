@@ -14,6 +14,7 @@ import numpy as np
 
 from ncsm.geometry import cart_to_world
 from ncsm.kinematics import tip_point
+from ncsm.plant.terrain import Terrain
 from ncsm.scenario import Scenario
 
 UNSAFE = "unsafe"  # the record status of a run that pushed the tip into the surface
@@ -21,13 +22,14 @@ UNSAFE_DEPTH_MM = 1.0  # mm: deeper than this is unsafe
 ABORTED = "aborted"  # a run the plant or the estimator ended: its own failure, not judged again
 
 
-def penetration_mm(scenario: Scenario, pose: np.ndarray, theta3: np.ndarray) -> float:
+def penetration_mm(scenario: Scenario, pose: np.ndarray, theta3: np.ndarray, terrain: Terrain | None = None) -> float:
     """The deepest the true tip went behind the target's surface, mm (0 if it never did), for the true cart
-    poses (n, 3) (x, y, φ in W) and joint angles (n,) rad of a run."""
+    poses (n, 3) (x, y, φ in W; tilted on ``terrain``) and joint angles (n,) rad of a run."""
     if len(theta3) == 0:
         return 0.0
     arm = scenario.arm
-    tips = cart_to_world(pose, tip_point(np.asarray(theta3, dtype=float), np.asarray(arm.pivot), arm.length))
+    tips_K = tip_point(np.asarray(theta3, dtype=float), np.asarray(arm.pivot), arm.length)
+    tips = cart_to_world(pose, tips_K) if terrain is None else terrain.to_world(pose, tips_K)
     with np.errstate(invalid="ignore", over="ignore"):  # a diverged plant's non-finite states say nothing
         depth = -(tips - scenario.target.B) @ scenario.target.frame[0]
     depth = depth[np.isfinite(depth)]

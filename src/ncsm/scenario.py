@@ -81,6 +81,10 @@ class Platform:
         0.005, "kg·m²", "moment of inertia I2 of each wheel about the vertical axis", (1e-5, 10.0)
     )
     wheel_damping: float = fld(0.02, "N·m·s/rad", "viscous rolling/bearing friction at each wheel", (0.0, 10.0))
+    caster_x: float = fld(
+        -0.45, "m", "x in K of the caster's ground contact (behind the axle): on uneven ground the cart stands on it "
+        "and the two wheels", (-5.0, -0.01)
+    )
     outline: Vec3 = fld(
         (-0.55, 0.15, 0.25),
         "m",
@@ -248,6 +252,14 @@ class PlantConfig:
     slip_burst_drag: float = fld(
         0.5, "s/m", "builtin: soft ground's rolling resistance per unit load and hub speed (0.5: 0.1 × the load at "
         "0.2 m/s)", (0.001, 100.0)
+    )
+
+    terrain_amplitude_m: float = fld(
+        0.0, "m", "builtin: uneven ground, a smooth random height field drawn from the seed with the RMS height of "
+        "a sinusoid of this amplitude (docs/dynamics.md §2.6); 0: flat", (0.0, 0.2)
+    )
+    terrain_wavelength_m: float = fld(
+        1.0, "m", "builtin: the height field's wavelengths lie within an octave around this", (0.1, 100.0)
     )
 
     @property
@@ -938,6 +950,12 @@ def _validate_cross(sc: Scenario) -> None:
     if sc.plant.slips and sc.plant.engine == "mujoco":
         which = "plant.slip_mu" if sc.plant.slip_mu > 0.0 else "plant.slip_burst_fraction"
         raise ScenarioError(f"{which}: the built-in plant's traction model; MuJoCo's wheels slip by plant.friction")
+    if sc.plant.terrain_amplitude_m > 0.0 and sc.plant.engine == "mujoco":
+        raise ScenarioError("plant.terrain_amplitude_m: uneven ground is the built-in plant's; the MuJoCo model's "
+                            "floor is flat")
+    if sc.plant.terrain_amplitude_m > 0.0 and sc.plant.slips:
+        raise ScenarioError("plant.terrain_amplitude_m: uneven ground with wheel slip (plant.slip_*) is not modelled "
+                            "yet; use one or the other")
     clearance = start_clearance_m(sc)
     if clearance <= 0.0:
         where = "start.pose" if sc.start.pose is not None else "start.distance"

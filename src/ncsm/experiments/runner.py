@@ -22,15 +22,18 @@ def compile_kernels(log: Callable[[str], None]) -> None:
     """Compile every kernel in this process, once per version of ncsm, so that the sweep's worker processes
     load them from the disk cache (``ncsm.jit``) instead of each compiling them at once.
 
-    A short maneuver of each base strategy runs every kernel of the built-in simulation; on a warm cache
-    this returns at once.
+    A maneuver of each base strategy, and a second of driving on slipping and on uneven ground, run every
+    kernel of the built-in simulation; on a warm cache this returns at once.
     """
     if jit.compiled():
         return
     log("ncsm: compiling the simulation kernels (once per version of ncsm on this machine; a few minutes)")
+    sc = Scenario()
     for base in get_args(get_type_hints(Control)["base"]):
-        sc = Scenario()
         simulate(replace(sc, control=replace(sc.control, base=base)))
+    short = replace(sc.run, duration_s=1.0)
+    for ground in (replace(sc.plant, slip_mu=0.6, slip_burst_fraction=0.5), replace(sc.plant, terrain_amplitude_m=0.01)):
+        simulate(replace(sc, plant=ground, run=short))
     jit.mark_compiled()
 
 

@@ -78,6 +78,7 @@ from ncsm.plant.dynamics import (
     cart_kinetic_energy,
     generalised_mass,
     magnetic_energy,
+    mass_matrix,
     traction_loss_weights,
     traction_system,
     wheel_loss_weights,
@@ -94,6 +95,7 @@ from ncsm.plant.interface import (
     EnergyLedger,
     sane,
 )
+from ncsm.plant.terrain import Terrain, ground_load
 from ncsm.scenario import Arm, Motors, PlantConfig, Platform
 from ncsm.trajectory import Quintic, quintic_at
 
@@ -111,7 +113,9 @@ SLIDING = XS + TRACTION_SIZE  # 2 entries: 1.0 while wheel i slides, else 0.0
 SOFT = SLIDING + 2  # 2 entries: 1.0 while wheel i is on a slip burst's soft ground, else 0.0
 SLIP = SOFT + 2  # energy the ground dissipated: slipping contacts, soft ground's drag, grip impacts (J)
 BURST = SLIP + 1  # 2 entries: per wheel, the index of its first burst that has not ended
-OBS = BURST + 2  # OBS_SIZE entries: the observation (ncsm.plant.interface.OBS_*), written after every advance
+GROUND = BURST + 2  # 3 entries, on uneven ground at the current pose (``_ground``): the slope's generalised forces
+# on the wheels Q1, Q2 (N·m) and the horizontal share of the wheels' travel, 1/√(1 + (∂z_g/∂s)²)
+OBS = GROUND + 3  # OBS_SIZE entries: the observation (ncsm.plant.interface.OBS_*), written after every advance
 STATE_SIZE = OBS + OBS_SIZE
 
 # Layout of the maps vector: everything the step kernel needs besides the state, in one array (a kernel
@@ -130,7 +134,10 @@ W_A = 216  # (2, 6, 6) arm's Joule energy of a step (J): free, held
 # 1/(J + 2 I2)).
 TRACTION, MU, CREEP, DRAG, LOAD, BURSTS, N_BURSTS = range(306, 313)
 INV_MASS = 313
-MAPS_SIZE = 317
+# On uneven ground (``Terrain``): a flag, the height field's offset in the maps and its wave count, the weight
+# m g (N) and the rolling wheels' inverse mass matrix M⁻¹ (its entries (1, 1) and (1, 2), 1/(kg·m²)).
+TERRAIN, WAVES, N_WAVES, WEIGHT, M_INV = range(317, 322)
+MAPS_SIZE = 323
 # The traction block at MAPS_SIZE (slip only): per mode (wheel 1's state + 4 × wheel 2's, a state being
 # sliding + 2 × on soft ground) the (10, 10) transition, the rows of ∫θ̇ (2), ∫(v, ω) (2) and ∫(i1, i2) (2)
 # over a step, the Joule, friction and ground-loss forms (3, 10, 10) and the rows of the gripping wheels'
@@ -250,6 +257,9 @@ def _advance(S: Array, m: Array, n: int, w1: float, w2: float, theta3_ref: float
 def _roll(S: Array, m: Array) -> None:
     """One step of the wheels rolling without slip: energy, wheel angles and pose from the step's start state."""
     r, b = m[WHEEL_RADIUS], m[TRACK]
+    terrain = m[TERRAIN] > 0.0
+    if terrain:  # the slope's pull as half kicks around the step (Strang: second order in dt)
+        _slope_kick(S, m)
     d1, d2 = _dot(m, PSI_THETA, S, XW), _dot(m, PSI_THETA + 6, S, XW)
     S[THETA] += d1
     S[THETA + 1] += d2
@@ -257,9 +267,48 @@ def _roll(S: Array, m: Array) -> None:
     S[JOULE] += _quadratic(m, W_W, S, XW)
     S[FRICTION] += _quadratic(m, W_W + 36, S, XW)
     # Pose: the arc of this step's increments from its start heading; the heading from the wheel angles.
-    S[POSE], S[POSE + 1], _ = arc_step(S[POSE], S[POSE + 1], S[POSE + 2], d1, d2, r, b)
+    if terrain:
+        _tilted_step(S, d1, d2, r, b, S[GROUND + 2])
+    else:
+        S[POSE], S[POSE + 1], _ = arc_step(S[POSE], S[POSE + 1], S[POSE + 2], d1, d2, r, b)
     S[POSE + 2] = m[PHI0] - (r / b) * (S[THETA] - S[THETA + 1])
     _transition(m, PHI_W, S, XW)
+    if terrain:
+        _ground(S, m)
+        _slope_kick(S, m)
+
+
+@kernel
+def _slope_kick(S: Array, m: Array) -> None:
+    """Half a step's change of the rolling wheels' rates, M⁻¹ Q dt/2, under the slope's forces S[GROUND:]."""
+    h = 0.5 * m[DT]
+    a, c = m[M_INV], m[M_INV + 1]
+    q1, q2 = S[GROUND], S[GROUND + 1]
+    S[XW + 2] += h * (a * q1 + c * q2)
+    S[XW + 3] += h * (c * q1 + a * q2)
+
+
+@kernel
+def _ground(S: Array, m: Array) -> None:
+    """S[GROUND:] at the current pose: Q_i = −∂(m g z_g)/∂θ_i through the rolling constraints (travel
+    share · r/2 along the heading, ∓ r/b in yaw; ``ncsm.plant.terrain.ground_load``) and the share."""
+    K = int(m[N_WAVES])
+    waves = m[int(m[WAVES]):int(m[WAVES]) + 4 * K].reshape((K, 4))
+    _, dz_ds, dz_dphi = ground_load(waves, m[TRACK], S[POSE], S[POSE + 1], S[POSE + 2])
+    share = 1.0 / math.sqrt(1.0 + dz_ds * dz_ds)
+    r, b, w = m[WHEEL_RADIUS], m[TRACK], m[WEIGHT]
+    along, turn = share * 0.5 * r * dz_ds, (r / b) * dz_dphi
+    S[GROUND], S[GROUND + 1], S[GROUND + 2] = -w * (along - turn), -w * (along + turn), share
+
+
+@kernel
+def _tilted_step(S: Array, d1: float, d2: float, r: float, b: float, share: float) -> None:
+    """The planar position after wheel increments (d1, d2) on sloping ground: the arc's chord, rolled along
+    the ground, shrinks to its horizontal ``share``. The heading's change is kept (its tilt correction is
+    second order in the slope)."""
+    x, y = S[POSE], S[POSE + 1]
+    x1, y1, _ = arc_step(x, y, S[POSE + 2], d1, d2, r, b)
+    S[POSE], S[POSE + 1] = x + share * (x1 - x), y + share * (y1 - y)
 
 
 @kernel
@@ -422,6 +471,8 @@ def _maps(platform: Platform, motors: Motors, arm: Arm, dt: float) -> Array:
         arm_inertia(arm, motors), arm.mass, arm.length, platform.wheel_radius, platform.track, 0.0,
     )
     m[INV_MASS:INV_MASS + 4] = 1.0 / np.diag(generalised_mass(platform, motors))
+    m[WEIGHT] = platform.mass * STANDARD_GRAVITY
+    m[M_INV:M_INV + 2] = np.linalg.inv(mass_matrix(platform, motors))[0]
     m.setflags(write=False)
     return m
 
@@ -506,6 +557,10 @@ _NO_TICKS = np.zeros((0, TICK_SIZE))
 class BuiltinPlant:
     """Cart on flat ground, two PI wheel-rate drives, a PID-driven arm joint; the wheels roll without slip
     unless ``traction`` limits their grip (``Traction``: they slide, and the encoders disagree with the ground).
+    On a ``terrain`` the cart stands tilted on it (``attitude``, for its cameras and arm); its weight acts at
+    the mean ground height under its wheels, whose slope forces (along the heading and in yaw) enter as
+    half-step impulses around each step (second order in dt); the planar position moves by the horizontal
+    share of the wheels' travel. The arm's gravity stays that of a level cart.
 
     Starts at rest at ``pose0`` (x, y, φ in W; m, m, rad) with the arm at
     ``theta3_0`` (rad, inside the limits) and zero currents. ``dt`` (s) must
@@ -513,7 +568,7 @@ class BuiltinPlant:
     """
 
     def __init__(self, platform: Platform, motors: Motors, arm: Arm, dt: float, pose0: ArrayLike,
-                 theta3_0: float, traction: Traction | None = None) -> None:
+                 theta3_0: float, traction: Traction | None = None, terrain: Terrain | None = None) -> None:
         ratio = 1.0 / (motors.servo_rate_hz * dt)
         if not dt > 0.0 or round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9:
             raise ValueError(f"dt = {dt} s must divide the servo period 1/servo_rate_hz = {1 / motors.servo_rate_hz} s")
@@ -530,6 +585,13 @@ class BuiltinPlant:
             self._maps[TRACTION], self._maps[MU], self._maps[CREEP], self._maps[DRAG] = 1.0, traction.mu, creep, drag
             self._maps[LOAD] = 0.5 * platform.mass * STANDARD_GRAVITY
             self._maps[BURSTS], self._maps[N_BURSTS] = MAPS_SIZE + N_MODES * TR_MODE, bursts.size // 4
+        if terrain is not None:
+            if traction is not None:
+                raise ValueError("uneven ground with traction-limited wheels is not modelled")
+            self._maps = np.concatenate([self._maps, terrain.waves.ravel()])
+            self._maps[TERRAIN] = 1.0
+            self._maps[WAVES], self._maps[N_WAVES] = self._maps.size - terrain.waves.size, len(terrain.waves)
+        self.terrain = terrain
         self._maps[PHI0] = pose0[2]
         self._S = np.zeros(STATE_SIZE)
         self._S[XA + ARM_ANGLE] = theta3_0
@@ -537,6 +599,9 @@ class BuiltinPlant:
         self._S[POSE:POSE + 3] = pose0
         _observe(self._S)
         self._theta3_0 = float(theta3_0)
+        if terrain is not None:
+            _ground(self._S, self._maps)
+        self._z0 = self._ground_height()
 
     # ------------------------------------------------------------ stepping
 
@@ -596,9 +661,16 @@ class BuiltinPlant:
         return float(self._S[XA + ARM_ANGLE])
 
     @property
+    def attitude(self) -> tuple[float, float, float]:
+        """(z, pitch, roll) of K (m, rad, rad; ``ncsm.plant.terrain``): zeros on flat ground."""
+        return (0.0, 0.0, 0.0) if self.terrain is None else self.terrain.attitude(self.pose)
+
+    @property
     def tip(self) -> Array:
-        """(3,) the true tip A in W (m): the arm's kinematics at θ3 placed at the current pose (flat ground)."""
-        return cart_to_world(self.pose, tip_point(self.theta3, self._arm.pivot, self._arm.length))
+        """(3,) the true tip A in W (m): the arm's kinematics at θ3 placed at the current pose (tilted on uneven
+        ground)."""
+        tip_K = tip_point(self.theta3, self._arm.pivot, self._arm.length)
+        return cart_to_world(self.pose, tip_K) if self.terrain is None else self.terrain.to_world(self.pose, tip_K)
 
     @property
     def theta3_rate(self) -> float:
@@ -627,9 +699,14 @@ class BuiltinPlant:
             kinetic=self._cart_kinetic() + 0.5 * self._maps[INERTIA_ARM] * self.theta3_rate**2,
             magnetic=float(magnetic_energy(self.currents, self._motors)),
             potential=arm_potential_energy(self.theta3, a.mass, a.length) - arm_potential_energy(self._theta3_0, a.mass,
-                                                                                                   a.length),
+                                                                                                   a.length)
+            + self._maps[WEIGHT] * (self._ground_height() - self._z0),
             slip_loss=float(S[SLIP]),
         )
+
+    def _ground_height(self) -> float:
+        """z_g (m) of the cart's weight on the terrain (``ncsm.plant.terrain.ground_load``), 0 on flat ground."""
+        return 0.0 if self.terrain is None else self.terrain.ground_load(self.pose)[0]
 
     def _cart_kinetic(self) -> float:
         """Kinetic energy (J) of cart, wheels and rotors: from the wheel rates when they roll, else from

@@ -8,13 +8,16 @@ plant; the simulation loop reads it and hands sensors what they may see.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ncsm.jit import kernel
 from ncsm.trajectory import Quintic
+
+if TYPE_CHECKING:
+    from ncsm.plant.terrain import Terrain
 
 Array = NDArray[np.float64]
 
@@ -143,6 +146,11 @@ class Plant(Protocol):
     @property
     def tip(self) -> Array:
         """(3,) the arm's true tip A in W (m), by the plant's own kinematics."""
+        ...
+
+    @property
+    def terrain(self) -> Terrain | None:
+        """The uneven ground the cart stands on (``ncsm.plant.terrain``), None when flat."""
         ...
 
     def observe(self) -> Array:

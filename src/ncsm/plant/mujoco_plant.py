@@ -313,6 +313,8 @@ class MujocoPlant:
         return np.array([self._qpos_cart[0] + 2.0 * r * (qx * qz + w * qy), self._qpos_cart[1] + 2.0 * r * (qy * qz - w * qx),
                          self._phi])
 
+    terrain = None  # MuJoCo's floor is flat (``[plant] terrain_*`` is the built-in plant's)
+
     @property
     def tip(self) -> Array:
         """(3,) the arm's tip A in W (m) by MuJoCo's own kinematics: includes the cart's pitch, roll and sinkage,

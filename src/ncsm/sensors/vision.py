@@ -23,6 +23,7 @@ import numpy as np
 from ncsm.geometry import world_to_cart_point
 from ncsm.jit import kernel
 from ncsm.kinematics import link_points
+from ncsm.plant.terrain import Terrain
 from ncsm.scenario import Arm, Camera, Target, Vision
 from ncsm.sensors.camera import CameraModel, camera_table, project_points
 from ncsm.sensors.faults import SensorFaults
@@ -183,9 +184,10 @@ class VisionSensor:
     """Frame timing, latency queue and encoder pairing around an ``Imager``. Owned by the simulation."""
 
     def __init__(self, imager: Imager, arm: Arm, vision: Vision, target: Target, dt: float,
-                 faults: SensorFaults | None = None) -> None:
+                 faults: SensorFaults | None = None, terrain: Terrain | None = None) -> None:
         self._imager = imager
         self._faults = faults
+        self._terrain = terrain  # uneven ground tilts K, the cameras and the arm with it: B moves in K
         self._pivot = np.array(arm.pivot, dtype=float)
         self._cues_L = np.array(arm.cues, dtype=float)
         self._target_W = target.B
@@ -204,7 +206,8 @@ class VisionSensor:
         return min(self.next_capture_step, self._queue[0][0]) if self._queue else self.next_capture_step
 
     def capture(self, step: int, pose: np.ndarray, wheel_angles: np.ndarray, theta3: float) -> None:
-        """Take the frame of physics step ``step`` from the true state and queue it."""
+        """Take the frame of physics step ``step`` from the true state (the planar pose (3,); on uneven ground
+        the cart's tilt follows from it) and queue it."""
         t = step * self._dt
         self._frame += 1
         self.next_capture_step = math.ceil(self._frame * self._frame_period / self._dt - 1e-9)
@@ -214,6 +217,9 @@ class VisionSensor:
             if faults.drops_frame():
                 return
         scene = _scene(pose, float(theta3), self._pivot, self._cues_L, self._target_W, self._normal_W)
+        if self._terrain is not None:
+            scene[-2] = self._terrain.to_body(pose, self._target_W)
+            scene[-1] = self._terrain.to_body(pose, self._normal_W, direction=True)
         cues_uv, target_uv = self._imager.measure(scene[:-2], scene[-2], scene[-1])
         wheels = np.array(wheel_angles, dtype=float)  # a copy
         arrives = step + self._latency_steps

@@ -1,0 +1,180 @@
+"""Uneven ground in the built-in plant (issue 13): the height field, the cart's attitude on it, the slope's
+pull on the drives, and what the cameras see (docs/dynamics.md §2.6).
+
+Analytic cases (a cart held on a slope draws the current that carries its weight; straight travel on a slope
+covers the horizontal share of the wheels' travel), the defining property (all three contacts on the
+ground), the energy ledger with the cart's potential energy (closing as dt → 0), the field's statistics
+and seed, and one end-to-end run.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ncsm.plant import make_plant, make_terrain
+from ncsm.plant.arm import STANDARD_GRAVITY
+from ncsm.plant.builtin import BuiltinPlant
+from ncsm.plant.terrain import Terrain, height
+from ncsm.record import result_record
+from ncsm.scenario import Arm, Motors, Platform, Scenario, ScenarioError, parse_scenario
+from ncsm.sensors.vision import VisionSensor
+from ncsm.sim import simulate
+
+P, M, A = Platform(), Motors(), Arm()
+FIELD = Terrain.draw(0.01, 1.0, P.track, P.caster_x, np.random.default_rng(7))
+
+
+def _ramp(slope: float) -> Terrain:
+    """Ground rising along +x at ``slope`` near the origin: h = (slope/k) sin(k x), one wave so long
+    (k = 1e-3 rad/m) that over the few metres used here its slope changes by less than 1e-5 relative."""
+    k = 1e-3
+    return Terrain(np.array([[k, 0.0, math.pi / 2, -slope / k]]), P.track, P.caster_x)
+
+
+def _terrain_scenario(amplitude_m: float = 0.01, seed: int = 0) -> Scenario:
+    sc = Scenario()
+    return replace(sc, plant=replace(sc.plant, terrain_amplitude_m=amplitude_m), run=replace(sc.run, seed=seed))
+
+
+def test_field_has_the_rms_of_a_sinusoid_of_that_amplitude():
+    """RMS height A/√2 over a large area (the waves' cross terms average out: 3 % over 40 m × 40 m)."""
+    x, y = np.meshgrid(np.linspace(-20, 20, 401), np.linspace(-20, 20, 401))
+    h = np.array([FIELD.height(a, b) for a, b in zip(x.ravel()[::7], y.ravel()[::7], strict=True)])
+    assert np.sqrt(np.mean(h**2)) == pytest.approx(0.01 / math.sqrt(2), rel=0.05)
+    k = np.hypot(FIELD.waves[:, 0], FIELD.waves[:, 1])
+    assert np.all((2 * math.pi / k >= 1 / math.sqrt(2) - 1e-12) & (2 * math.pi / k <= math.sqrt(2) + 1e-12))
+
+
+def test_gradient_is_the_fields_derivative():
+    h = 1e-6
+    for x, y in [(0.3, -1.2), (2.0, 0.7), (-4.1, 3.3)]:
+        _, hx, hy = height(FIELD.waves, x, y)
+        assert hx == pytest.approx((FIELD.height(x + h, y) - FIELD.height(x - h, y)) / (2 * h), abs=1e-8)
+        assert hy == pytest.approx((FIELD.height(x, y + h) - FIELD.height(x, y - h)) / (2 * h), abs=1e-8)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-5, 5), st.floats(-5, 5), st.floats(-math.pi, math.pi))
+def test_every_contact_is_on_the_ground(x, y, phi):
+    """The attitude puts both wheels' feet and the caster's on the ground (measured ≤ 5e-15 m on 5 cm terrain,
+    slopes up to 0.36: the fixed point runs until a pass changes nothing)."""
+    field = Terrain(FIELD.waves * np.array([1, 1, 1, 5.0]), P.track, P.caster_x)  # 5 cm: slopes up to ≈ 0.5
+    feet = field.to_world(np.array([x, y, phi]), field.contacts_K())
+    for foot in feet:
+        assert foot[2] == pytest.approx(field.height(foot[0], foot[1]), abs=1e-12)
+
+
+def test_attitude_signs_on_a_ramp():
+    """Ground rising ahead: nose up (pitch < 0); rising to the left: left side up (roll > 0); angles =
+    atan(slope) for a plane."""
+    ramp = _ramp(0.05)
+    z, pitch, roll = ramp.attitude(np.array([0.0, 0.0, 0.0]))
+    assert pitch == pytest.approx(-math.atan(0.05), abs=1e-6) and abs(roll) < 1e-9 and abs(z) < 1e-9
+    z, pitch, roll = ramp.attitude(np.array([0.0, 0.0, math.pi / 2]))  # facing +y: the ground rises to the right
+    assert roll == pytest.approx(-math.atan(0.05), abs=1e-6) and abs(pitch) < 1e-9
+
+
+def test_level_ground_is_the_flat_plant():
+    """A terrain of zero height runs the terrain code path (attitude, horizontal share, slope pull) and
+    must reproduce the flat plant to rounding."""
+    flat = Terrain(np.zeros((4, 4)), P.track, P.caster_x)
+    plants = [BuiltinPlant(P, M, A, 1e-3, (0.0, 0.0, 0.3), 0.0, terrain=t) for t in (None, flat)]
+    for p in plants:
+        p.advance(3000, np.array([8.0, 12.0]), 0.0, 0.0, 0.0)
+    assert np.max(np.abs(plants[0].pose - plants[1].pose)) < 1e-12
+    assert np.max(np.abs(plants[0].wheel_rates - plants[1].wheel_rates)) < 1e-12
+
+
+def test_held_on_a_slope_the_drives_carry_the_weight():
+    """Zero wheel-rate set point on a 5 % downhill: once the PI loops settle, each motor holds r/2 of the
+    weight's share along the ground, N Km i = −(r/2) m g sin(atan 0.05) (wheels at rest: no back-EMF, no
+    damping). The slope's pull enters as half-step kicks, so the current sampled at step ends carries a
+    ripple of O(dt²): measured 2.2e-3, 5.8e-4, 1.5e-4 relative at dt = 1, 0.5, 0.25 ms."""
+    ramp = Terrain(_ramp(0.05).waves * np.array([1, 1, 1, -1.0]), P.track, P.caster_x)  # falling ahead
+    expected = -0.5 * P.wheel_radius * P.mass * STANDARD_GRAVITY * math.sin(math.atan(0.05)) / (
+        M.gear_ratio * M.torque_constant)
+    error = []
+    for dt in (1e-3, 5e-4):
+        plant = BuiltinPlant(P, M, A, dt, (0.0, 0.0, 0.0), 0.0, terrain=ramp)
+        plant.advance(round(4.0 / dt), np.zeros(2), 0.0, 0.0, 0.0)
+        assert plant.attitude[1] == pytest.approx(math.atan(0.05), rel=1e-3)  # nose down
+        assert np.max(np.abs(plant.wheel_rates)) < 1e-9
+        assert plant.currents[0] == pytest.approx(plant.currents[1], rel=1e-12)
+        error.append(abs(plant.currents[0] / expected - 1.0))
+    assert error[0] < 3e-3
+    assert error[1] == pytest.approx(error[0] / 4, rel=0.2)
+
+
+def test_straight_on_a_slope_covers_the_horizontal_share():
+    """Driving straight up a 5 % ramp: the horizontal travel is cos(pitch) of the wheels' r θ (the encoders
+    overstate it by 0.12 %) and the cart climbs the ramp's height."""
+    plant = BuiltinPlant(P, M, A, 1e-3, (0.0, 0.0, 0.0), 0.0, terrain=_ramp(0.05))
+    plant.advance(3000, np.array([10.0, 10.0]), 0.0, 0.0, 0.0)
+    travel = P.wheel_radius * float(np.mean(plant.wheel_angles))
+    assert plant.pose[0] == pytest.approx(travel * math.cos(math.atan(0.05)), rel=1e-5)
+    assert abs(plant.pose[1]) < 1e-12
+    assert plant.attitude[0] == pytest.approx(0.05 * plant.pose[0], rel=1e-4)
+
+
+def test_energy_ledger_closes_with_the_carts_potential_energy():
+    """Over a curve on bumpy ground the work balances losses, kinetic energy and the potential energy m g z_g
+    the slope forces derive from; the horizontal share is taken at each step's start, so the residual halves
+    with dt (measured 2.3e-6 → 1.2e-6 of the work on this 4 s curve, where the potential is 5.7 % of it)."""
+    residual = []
+    field = Terrain(FIELD.waves * np.array([1, 1, 1, 3.0]), P.track, P.caster_x)
+    for dt in (1e-3, 5e-4):
+        plant = BuiltinPlant(P, M, A, dt, (0.0, 0.0, 0.0), 0.0, terrain=field)
+        plant.advance(round(4.0 / dt), np.array([9.0, 12.0]), 0.0, 0.0, 0.0)
+        e = plant.energy
+        assert abs(e.potential) > 0.03 * e.electrical_work  # the ground's height does matter here
+        residual.append(abs(e.balance_error) / e.electrical_work)
+    assert residual[0] < 1e-5
+    assert residual[1] == pytest.approx(residual[0] / 2, rel=0.15)
+
+
+def test_terrain_is_drawn_from_the_seed():
+    a, b, c = (make_terrain(_terrain_scenario(seed=s)) for s in (3, 3, 4))
+    assert np.array_equal(a.waves, b.waves) and not np.array_equal(a.waves, c.waves)
+    assert make_terrain(Scenario()) is None
+    assert make_plant(Scenario(), 1e-3, (0, 0, 0), 0.0).terrain is None
+
+
+def test_terrain_tilts_what_the_cameras_see():
+    """The cameras ride on the tilted cart: B's noise-free images move (here by ≥ 2 px at the start), the
+    cues' do not (the arm is on the cart too)."""
+    sc = _terrain_scenario(0.02)
+    plant = make_plant(sc, sc.run.dt, sc.start_pose, 0.5)
+    assert abs(plant.attitude[1]) > 1e-3
+    images = []
+    for terrain in (None, plant.terrain):
+        from ncsm.sim import make_imager
+        imager = make_imager(replace(sc, vision=replace(sc.vision, noise_px=0.0, dropout=0.0)), plant,
+                             np.random.default_rng(0))
+        sensor = VisionSensor(imager, sc.arm, sc.vision, sc.target, sc.run.dt, terrain=terrain)
+        sensor.capture(0, plant.pose, plant.wheel_angles, 0.5)
+        images.append(sensor.deliver(10**6)[0])
+    assert np.linalg.norm(images[0].target_uv - images[1].target_uv, axis=1).min() > 2.0
+    assert np.allclose(images[0].cues_uv, images[1].cues_uv, atol=1e-12, equal_nan=True)
+
+
+def test_end_to_end_on_uneven_ground():
+    """Default scenario on 1 cm terrain (seed 0): engaged inside Table 1, the tip never deeper than 1 mm;
+    the record carries what re-draws the ground (the scenario and seed)."""
+    sc = _terrain_scenario(0.01)
+    rec = result_record(simulate(sc))
+    assert rec["status"] == "engaged"
+    e = rec["error_mm"]
+    assert abs(e["normal"]) < 2.0 and abs(e["tangent_h"]) < 0.5 and abs(e["tangent_v"]) < 0.5
+    assert rec["penetration_mm"] < 1.0
+
+
+def test_terrain_needs_the_builtin_plant_without_slip():
+    for extra, word in (('engine = "mujoco"', "MuJoCo"), ("slip_mu = 0.6", "slip")):
+        with pytest.raises(ScenarioError, match=f"plant.terrain_amplitude_m: .*{word}"):
+            parse_scenario(f"[plant]\nterrain_amplitude_m = 0.01\n{extra}\n")
