@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ncsm.experiments.spec import load_spec, trial_scenarios
 from ncsm.plant import make_plant, make_terrain
 from ncsm.plant.arm import STANDARD_GRAVITY
 from ncsm.plant.builtin import BuiltinPlant
@@ -172,6 +174,20 @@ def test_end_to_end_on_uneven_ground():
     e = rec["error_mm"]
     assert abs(e["normal"]) < 2.0 and abs(e["tangent_h"]) < 0.5 and abs(e["tangent_v"]) < 0.5
     assert rec["penetration_mm"] < 1.0
+
+
+def test_the_arm_changes_side_when_the_tilt_moves_b_across_the_pivot():
+    """Trial 2 of the default sweep on 1 cm terrain: at the start (2.25 m out, pitched) B's estimated height
+    in K put θ3* below 0, so the arm rested below; at the final pose θ3* = +5.5°, and the engagement from
+    below passed the tip's farthest reach, 1.58 mm into the surface (``unsafe``; 60 of 1000 trials). The
+    side is now revisited while the arm may still swing through θ3 = 0 (``Context.stand_aside``): engaged,
+    0 mm deep (measured)."""
+    spec = load_spec(Path(__file__).parents[1] / "scenarios" / "sweep_default.toml", 3, 0,
+                     ["plant.terrain_amplitude_m=0.01"])
+    ((_, sc),) = list(trial_scenarios(spec, [2]))
+    rec = result_record(simulate(sc))
+    assert rec["status"] == "engaged", rec["message"]
+    assert rec["penetration_mm"] < 0.2
 
 
 def test_terrain_needs_the_builtin_plant_without_slip():

@@ -48,6 +48,7 @@ RESOLVED = 2.0  # a look stops averaging early once its error exceeds this many 
 REST_CLEARANCE_M = 0.02  # m the arm's low rest keeps the tip short of its reach at θ3* (below the pivot)
 PROBE_MARGIN_M = 0.002  # m the probe's tip keeps from the surface beyond the base's remaining error
 ENGAGE_RESERVE_S = 8.0  # s kept for the engagement when deciding whether another step fits in the time limit
+ASIDE_HYSTERESIS_DEG = 1.0  # deg the estimated θ3* must pass 0 by before the arm's rest changes side (``stand_aside``)
 SWEEP_CLEARANCE_M = 0.03  # m a new sweep keeps the farthest reach of the tip short of B's depth (≈ 3× its error)
 COINCIDENCE_FACTOR = 5.0  # the end's tip-to-B image distance may be this many times the last look's error (measured ≤ 1.9×)
 BLIND_FRAMES = 3  # frames without B the approach bridges on odometry; beyond, the cart stands until B is back
@@ -195,15 +196,25 @@ class Context:
         final pose lies L(1 − cos θ3*) beyond B (2 mm at −5°). The arm's rest becomes ``probe_deg[0]``
         below the estimated θ3* (more if the tip would stand less than ``REST_CLEARANCE_M`` short of its
         reach at θ3*: the base's steps are not done), reached now, so the probe, its retraction and the
-        engagement all come from below and the tip's reach only grows toward B."""
-        if self.aside or self.p_KB is None:
+        engagement all come from below and the tip's reach only grows toward B.
+
+        The choice is revisited at every frame of the approach while the arm may still swing through θ3 = 0
+        (``back_off_m`` is 0), and changes side once the estimate is ``ASIDE_HYSTERESIS_DEG`` past 0: B's
+        height in K is what the cart's attitude makes it, and on uneven ground that changes on the way."""
+        if self.p_KB is None or (self.aside and self.back_off_m() > 0.0):
             return
-        self.aside = True
         goal = self.belief.arm.theta3_for_height(float(self.p_KB[2]))
-        if goal < 0.0:
-            below = max(math.radians(self.cfg.probe_deg[0]),
-                        probe_clearance_angle(goal, -1.0, self.belief.arm.length, REST_CLEARANCE_M))
-            self.rest = max(self.sweep_low, goal - below)
+        raised = self.belief.arm.limits[1]
+        below_now = self.rest < raised
+        margin = math.radians(ASIDE_HYSTERESIS_DEG) if self.aside else 0.0
+        self.aside = True
+        if goal < -margin if not below_now else goal >= margin:
+            if below_now:
+                self.rest = raised
+            else:
+                below = max(math.radians(self.cfg.probe_deg[0]),
+                            probe_clearance_angle(goal, -1.0, self.belief.arm.length, REST_CLEARANCE_M))
+                self.rest = max(self.sweep_low, goal - below)
             self.arm_plan = self.arm_plan.replan(t, self.rest, 0.5, self.cfg.arm_rate)
 
     def aim(self, b: np.ndarray, width: float | None = None) -> None:
