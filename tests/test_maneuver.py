@@ -89,7 +89,9 @@ def test_plan_upgrade_never_passes_its_goal(q0, v0, a0, q1, t_switch, dq):
     goal = q + dq
     new = plan.replan(t_switch, goal, min_duration=0.0, max_rate=0.5)
     theta = np.array([new.evaluate(t)[0] for t in np.arange(new.t0, new.t0 + new.T + 1e-3, 1e-3)])
-    h = goal - q  # dq as rounded (0 when the goal is where the plan is: moving, it must pass it)
+    h = goal - q  # dq as rounded
+    if abs(h) <= 1e-12:  # the goal is where the plan is (to rounding; hypothesis found dq = 1.8e-17): moving, it
+        h = 0.0  # must pass it, and which side is "past" is a rounding's choice
     beyond = (theta - goal) * np.sign(h) if h else np.zeros(1)
     _, v, a = plan.evaluate(t_switch)
     if no_overshoot_duration(h, v, a) >= MIN_PLAN_S:  # a stop in time is possible: no overshoot at all

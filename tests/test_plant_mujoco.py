@@ -233,3 +233,26 @@ def test_an_unstable_mujoco_run_ends_aborted_not_reset(tmp_path, monkeypatch):
     result = simulate(sc)
     assert result.status == "aborted" and result.message.startswith("plant diverged before t = ")
     assert result.time_s < 0.5 and not (tmp_path / "MUJOCO_LOG.TXT").exists()
+
+
+def test_the_wall_stops_a_tip_pushed_into_it_and_the_contact_is_recorded():
+    """The arm lowered onto a B it overreaches by 5 mm: the built-in plant's tip passes through the surface
+    (5.0 mm deep: its wall is only a plane for the safety check), MuJoCo's stops on it (measured 0.09 mm short:
+    the contact capsule's 0.1 mm radius less its compression) while the arm's drive presses (measured 160 N at
+    most; the reaction pushes the cart back 6.1 mm), and the contact is recorded (first at 1.88 s)."""
+    sc = Scenario()
+    a, B = sc.arm, sc.target.B
+    theta = math.asin((B[2] - a.pivot[2]) / a.length)
+    pose0 = (-(a.pivot[0] + a.length * math.cos(theta)) + 0.005, 0.0, 0.0)
+    raised = math.radians(a.limits_deg[1])
+    plants = (MujocoPlant(sc, 1e-3, pose0, raised), BuiltinPlant(sc.platform, sc.motors, a, 1e-3, pose0, raised))
+    for plant in plants:
+        assert getattr(plant, "wall_contact", None) is None
+        drive(plant, lambda t: (0.0, 0.0), 3.0, arm=lambda t: (raised + (theta - raised) * min(t / 2.0, 1.0), 0.0))
+    mj = plants[0]
+    depth = [float(-(p.tip - B) @ sc.target.frame[0]) for p in plants]  # m behind the surface
+    assert depth[1] == pytest.approx(0.005, abs=1e-4)
+    assert -0.3e-3 < depth[0] < 0.0
+    contact = mj.wall_contact
+    assert contact is not None and contact.force_N > 10.0 and 1.0 < contact.first_s < 2.0
+    assert contact.depth_mm == pytest.approx(1e3 * depth[0], abs=0.05)

@@ -179,15 +179,20 @@ def test_end_to_end_on_uneven_ground():
 def test_the_arm_changes_side_when_the_tilt_moves_b_across_the_pivot():
     """Trial 2 of the default sweep on 1 cm terrain: at the start (2.25 m out, pitched) B's estimated height
     in K put θ3* below 0, so the arm rested below; at the final pose θ3* = +5.5°, and the engagement from
-    below passed the tip's farthest reach, 1.58 mm into the surface (``unsafe``; 60 of 1000 trials). The
-    side is now revisited while the arm may still swing through θ3 = 0 (``Context.stand_aside``): engaged,
-    0 mm deep (measured)."""
+    below passed the tip's farthest reach, 1.58 mm into the surface (``unsafe``; 60 of 1000 trials, up to
+    16 mm when the side was revisited during the approach instead). The first look near the goal now
+    checks the side (``phases.change_side``): the cart backs off, the arm swings over, the cart approaches
+    again: engaged, 0 mm deep (measured)."""
     spec = load_spec(Path(__file__).parents[1] / "scenarios" / "sweep_default.toml", 3, 0,
                      ["plant.terrain_amplitude_m=0.01"])
     ((_, sc),) = list(trial_scenarios(spec, [2]))
-    rec = result_record(simulate(sc))
+    result = simulate(sc)
+    rec = result_record(result)
     assert rec["status"] == "engaged", rec["message"]
     assert rec["penetration_mm"] < 0.2
+    assert result.diagnostics["changed_side"]
+    labels = [label for _, label in result.phases]
+    assert labels.index("back off") < labels.index("swing") < labels.index("probe")
 
 
 def test_terrain_needs_the_builtin_plant_without_slip():

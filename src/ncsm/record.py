@@ -49,6 +49,8 @@ def result_record(result: SimResult) -> dict[str, Any]:
             "norm": float(np.linalg.norm(e)),
         },
         "penetration_mm": float(result.penetration_mm),
+        "wall_contact": None if (w := result.wall_contact) is None else {
+            "force_N": float(w.force_N), "depth_mm": float(w.depth_mm), "first_s": float(w.first_s)},
         "time_s": float(result.time_s),
         "samples_used": int(result.diagnostics.get("samples_used", len(result.samples))),
         "final_state": {

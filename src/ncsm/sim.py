@@ -44,6 +44,7 @@ from ncsm.plant.interface import (
     TICK_REF,
     TICK_SIZE,
     TICK_T,
+    WallContact,
 )
 from ncsm.safety import judge, penetration_mm
 from ncsm.scenario import Scenario
@@ -86,6 +87,7 @@ class SimResult:
     final: FinalState
     diagnostics: dict  # whatever the controller reports (read-only use)
     penetration_mm: float = 0.0  # deepest the true tip went into the target's surface (``ncsm.safety``)
+    wall_contact: WallContact | None = None  # the arm's contact with the wall, by a plant that models it (MuJoCo)
 
 
 def make_imager(scenario: Scenario, plant: Plant, rng: np.random.Generator) -> Imager:
@@ -287,7 +289,8 @@ class Simulation:
         status, message = judge(status, message, depth)
         return SimResult(scenario=self.scenario, belief=belief, status=status, message=message, time_s=self.t,
                          phases=tuple(self.phases), samples=tuple(self.samples), final=final,
-                         diagnostics=diagnostics, penetration_mm=depth, **cols)
+                         diagnostics=diagnostics, penetration_mm=depth,
+                         wall_contact=getattr(plant, "wall_contact", None), **cols)
 
 
 ControllerFactory = Callable[[Belief], Controller]

@@ -51,6 +51,7 @@ from ncsm.control.ibvs import IBVSReach
 from ncsm.control.interface import Command
 from ncsm.control.motion import EstimatedMotion, NominalMotion
 from ncsm.control.phases import (
+    BACK_OFF_MARGIN_M,
     SWEEP_MARGIN,
     Approach,
     Context,
@@ -69,7 +70,6 @@ from ncsm.sensors.vision import Encoders, VisualSample
 from ncsm.trajectory import Quintic
 
 MAX_RESWEEPS = 2  # sweeps after a camera moved before the maneuver gives up ("aborted")
-BACK_OFF_MARGIN_M = 0.05  # m backed off beyond what the new sweep needs (the model errors, the surface's slant)
 
 
 class CSMManeuver:
@@ -198,4 +198,5 @@ class CSMManeuver:
             "motion_model_m": [ctx.motion.r, ctx.motion.b],  # [wheel radius, track] the base used at the end
             "cue_rejections": ctx.gate.rejections,  # cue detections the gate rejected as spurious
             "resweeps": ctx.resweeps,  # sweeps after a camera moved
+            "changed_side": ctx.changed_side,  # the arm's side of θ3 = 0 was wrong at the goal (``change_side``)
         }

@@ -7,15 +7,16 @@ command, the phase that follows (itself while it lasts) and, when the maneuver
 ends, its status and message. ``hold_until`` says until when the phase's
 command stays valid without a new sample (``Command.hold_until``).
 
-    SweepOut → SweepBack → [IdentifyLook ⇄ Move: pure CSM only] → Approach → Look ⇄ Move
+    SweepOut → SweepBack → [IdentifyLook ⇄ Move: pure CSM only] → Approach [⇄ Swing] → Look ⇄ Move
                                         ↓ (once)
                            ProbeReach → ProbeSweep → ProbeRetract → Look ⇄ Move → Engage
     any phase that fails → Retract (the arm back to its rest) → the status
 
 The baselines (``ncsm.control.calibrated``, ``ncsm.control.ibvs``) start at Approach and never probe;
 IBVS hands over from the approach to its own phases (IBVSReach → IBVSServo → IBVSLook ⇄ Move).
-Labels (``Command.phase``, records, plots): sweep, identify, approach, settle
-(a look), step (a move), probe, engage, retract; ibvs (the IBVS baseline after its approach).
+Labels (``Command.phase``, records, plots): sweep, identify, approach, swing (the arm changes side of
+θ3 = 0 while the cart stands), settle (a look), step (a move), probe, engage, retract; ibvs (the IBVS
+baseline after its approach).
 """
 
 from __future__ import annotations
@@ -48,7 +49,8 @@ RESOLVED = 2.0  # a look stops averaging early once its error exceeds this many 
 REST_CLEARANCE_M = 0.02  # m the arm's low rest keeps the tip short of its reach at θ3* (below the pivot)
 PROBE_MARGIN_M = 0.002  # m the probe's tip keeps from the surface beyond the base's remaining error
 ENGAGE_RESERVE_S = 8.0  # s kept for the engagement when deciding whether another step fits in the time limit
-ASIDE_HYSTERESIS_DEG = 1.0  # deg the estimated θ3* must pass 0 by before the arm's rest changes side (``stand_aside``)
+BACK_OFF_MARGIN_M = 0.05  # m backed off beyond what passing θ3 = 0 needs (the model errors, the surface's slant)
+ASIDE_MARGIN_DEG = 1.0  # deg a goal θ3* may lie on the far side of θ3 = 0 from the arm's rest (``wrong_side``)
 SWEEP_CLEARANCE_M = 0.03  # m a new sweep keeps the farthest reach of the tip short of B's depth (≈ 3× its error)
 COINCIDENCE_FACTOR = 5.0  # the end's tip-to-B image distance may be this many times the last look's error (measured ≤ 1.9×)
 BLIND_FRAMES = 3  # frames without B the approach bridges on odometry; beyond, the cart stands until B is back
@@ -115,6 +117,8 @@ class Context:
     step_scale: float = 1.0  # fraction of the strategy's Δθ a move executes (``next_step_scale``)
     probed: bool = False  # the terminal probe has been done (drives when the stop rule may engage)
     aside: bool = False  # the arm's rest has been chosen for B's side of θ3 = 0 (``stand_aside``)
+    side_checked: bool = False  # the side has been checked at the goal (``change_side``: once)
+    changed_side: bool = False  # and it was wrong: the cart backed off and the arm swung over
     resweeps: int = 0  # sweeps after a camera moved
     theta3_count: float = 0.0  # rad: the arm encoder's resolution as its readings show it (0 until a step is seen)
     wheel_count: float = 0.0  # rad: the wheel encoders' resolution, likewise
@@ -196,26 +200,31 @@ class Context:
         final pose lies L(1 − cos θ3*) beyond B (2 mm at −5°). The arm's rest becomes ``probe_deg[0]``
         below the estimated θ3* (more if the tip would stand less than ``REST_CLEARANCE_M`` short of its
         reach at θ3*: the base's steps are not done), reached now, so the probe, its retraction and the
-        engagement all come from below and the tip's reach only grows toward B.
-
-        The choice is revisited at every frame of the approach while the arm may still swing through θ3 = 0
-        (``back_off_m`` is 0), and changes side once the estimate is ``ASIDE_HYSTERESIS_DEG`` past 0: B's
-        height in K is what the cart's attitude makes it, and on uneven ground that changes on the way."""
-        if self.p_KB is None or (self.aside and self.back_off_m() > 0.0):
+        engagement all come from below and the tip's reach only grows toward B. Chosen metres out, this can
+        be wrong where the cart's attitude changes on the way (uneven ground): ``wrong_side`` checks it
+        again at the goal."""
+        if self.aside or self.p_KB is None:
             return
-        goal = self.belief.arm.theta3_for_height(float(self.p_KB[2]))
-        raised = self.belief.arm.limits[1]
-        below_now = self.rest < raised
-        margin = math.radians(ASIDE_HYSTERESIS_DEG) if self.aside else 0.0
         self.aside = True
-        if goal < -margin if not below_now else goal >= margin:
-            if below_now:
-                self.rest = raised
-            else:
-                below = max(math.radians(self.cfg.probe_deg[0]),
-                            probe_clearance_angle(goal, -1.0, self.belief.arm.length, REST_CLEARANCE_M))
-                self.rest = max(self.sweep_low, goal - below)
+        goal = self.belief.arm.theta3_for_height(float(self.p_KB[2]))
+        if goal < 0.0:
+            self.rest = self.rest_for(goal)
             self.arm_plan = self.arm_plan.replan(t, self.rest, 0.5, self.cfg.arm_rate)
+
+    def rest_for(self, goal: float) -> float:
+        """The arm's rest (rad) for a goal θ3* (rad): raised for θ3* ≥ 0, else below it (``stand_aside``)."""
+        if goal >= 0.0:
+            return self.belief.arm.limits[1]
+        below = max(math.radians(self.cfg.probe_deg[0]),
+                    probe_clearance_angle(goal, -1.0, self.belief.arm.length, REST_CLEARANCE_M))
+        return max(self.sweep_low, goal - below)
+
+    def wrong_side(self, goal: float) -> bool:
+        """Whether the arm rests on the side of θ3 = 0 that a goal θ3* (rad) is ``ASIDE_MARGIN_DEG`` or more
+        away from: the probe and the engagement would then pass the tip's farthest reach."""
+        margin = math.radians(ASIDE_MARGIN_DEG)
+        below = self.rest < self.belief.arm.limits[1]
+        return goal > margin if below else goal < -margin
 
     def aim(self, b: np.ndarray, width: float | None = None) -> None:
         """θ3* for B's image ``b`` (px, per camera), with C re-fitted at it (``refit`` with ``width``): solve,
@@ -403,6 +412,51 @@ class Approach:
         return math.inf
 
 
+class Swing:
+    """The arm moves to its rest on the other side of θ3 = 0 while the cart stands (it passes its farthest
+    reach: ``change_side``); then ``then(t)``."""
+
+    label, needs_target = "swing", False
+
+    def __init__(self, then: Callable[[float], Phase]) -> None:
+        self.then = then
+
+    @classmethod
+    def start(cls, ctx: Context, t: float, then: Callable[[float], Phase]) -> Swing:
+        ctx.arm_plan = ctx.arm_plan.replan(t, ctx.rest, 0.5, ctx.cfg.arm_rate)
+        return cls(then)
+
+    def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
+        if not ctx.arm_plan.done(t):
+            return Step(NO_RATES, self)
+        return Step(NO_RATES, self.then(t))
+
+    def hold_until(self, ctx: Context, t: float) -> float:
+        return _until_arm_arrives(ctx, t)
+
+
+def change_side(ctx: Context, t: float, enc: Encoders, goal: float) -> Phase | None:
+    """At the first look after the approach, once: if the arm rests on the wrong side of θ3* (``wrong_side``; its side was chosen
+    metres out, where B's height in K could differ), the cart backs off straight until the arm may pass
+    θ3 = 0 (``back_off_m``), stands while the arm swings to the rest for θ3*, and approaches again. None if
+    the side is right, was already changed, or the wheel radius is not known (nothing to back off with)."""
+    if ctx.side_checked:
+        return None
+    ctx.side_checked = True
+    if not ctx.wrong_side(goal):
+        return None
+    back = ctx.back_off_m()
+    if back > 0.0 and not math.isfinite(ctx.motion.r):
+        return None
+    ctx.rest = ctx.rest_for(goal)
+    ctx.changed_side = True
+    if back == 0.0:
+        return Swing.start(ctx, t, Look)
+    turn = -(back + BACK_OFF_MARGIN_M) / ctx.motion.r
+    return Move.start(ctx, t, enc, np.array([turn, turn]), lambda t_end: Swing.start(ctx, t_end, lambda _: Approach()),
+                      label="back off")
+
+
 # ---------------------------------------------------------------- look-then-move
 
 
@@ -518,6 +572,9 @@ class Look:
         look_s = (t if self.vouch_t is None else self.vouch_t) - self.t0
         verdict = ctx.judge(t, look_s, evidence) if ctx.probed else ctx.stop.decide(evidence)
         if not ctx.probed:
+            # The first look near the goal checks the arm's side, before a step brings the cart nearer.
+            if (swing := change_side(ctx, t, enc, ctx.est.solve_joint(b))) is not None:
+                return Step(NO_RATES, swing)
             if error < cfg.probe_px or verdict.kind != "continue":
                 return Step(NO_RATES, ProbeReach.start(ctx, t, b, float(evidence.correction_mm[0])))
         elif verdict.kind == "converged":

@@ -82,6 +82,17 @@ class EnergyLedger:
         return self.electrical_work - self.stored - self.dissipated
 
 
+@dataclass(frozen=True)
+class WallContact:
+    """The arm's contact with the wall over a run, as a plant with a contact model saw it (MuJoCo's): the
+    largest normal force (N), the deepest the arm's axis went past the surface (mm; negative: it stopped
+    short) and when it first touched (s)."""
+
+    force_N: float
+    depth_mm: float
+    first_s: float
+
+
 @runtime_checkable
 class Plant(Protocol):
     """A plant advanced in fixed steps of ``dt``; state accessors return copies.

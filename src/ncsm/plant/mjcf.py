@@ -26,8 +26,10 @@ marker centred on B: a black disc of radius ``vision.target_radius`` with a
 white emissive disc of ``MARKER_CENTRE_FRACTION`` of that radius on it (a dark
 ring around a bright centre); one camera per ``[[camera]]``, an ideal pinhole
 with the scenario's focal length and principal point. Contacts: wheels (sliding
-friction ``[plant] friction``), casters and skid (frictionless), chassis, wall.
-The arm, cues, marker and mast are visual only (no contact, no mass).
+friction ``[plant] friction``), casters and skid (frictionless), chassis, wall; the
+arm's axis against the wall (a capsule of ``TIP_CONTACT_RADIUS`` ending at the tip:
+the wall stops a tip pushed into it). The arm's rod, cues, marker and mast are
+otherwise visual only (no contact, no mass).
 """
 
 from __future__ import annotations
@@ -62,6 +64,9 @@ CASTER_LOAD_FRACTION = 0.1  # share of the weight on the casters: puts the centr
 SKID_CLEARANCE = 0.005  # m, gap under the front skid: it touches only when the cart pitches forward
 CHASSIS_Z = (0.05, 0.20)  # m, bottom and top of the chassis box above the ground
 ARM_RADIUS = 0.004  # m, drawn radius of the arm rod
+TIP_CONTACT_RADIUS = 1e-4  # m, the arm's collision capsule about its axis, pivot to tip: it meets only the wall
+ARM_CONTACT_BIT = 2  # contype of the arm's capsule; the wall's conaffinity has it (nothing else does)
+TIP_CONTACT = "arm_contact"  # the capsule's geom name
 MAST_RADIUS = 0.015  # m
 MAST_DROP = 0.05  # m, the crossbar's height below the lowest camera
 HOUSING_HALF_SIZE = 0.02  # m, camera housings: cubes behind the optical centres
@@ -204,7 +209,8 @@ def _wall(world: ET.Element, scenario: Scenario) -> None:
     axes = np.concatenate([t1, t2])  # box x = t1, y = t2, so its z = t1 × t2 = n
     half = np.array(WALL_HALF_SIZE)
     radius = scenario.vision.target_radius
-    _add(world, "geom", name="wall", type="box", size=half, pos=B - n * half[2], xyaxes=axes, rgba=WALL_RGBA)
+    _add(world, "geom", name="wall", type="box", size=half, pos=B - n * half[2], xyaxes=axes, rgba=WALL_RGBA,
+         conaffinity=1 | ARM_CONTACT_BIT)
     _add(world, "geom", name="marker_ring", class_="visual", type="cylinder", size=[radius, 0.5 * MARKER_RELIEF],
          pos=B + n * (0.5 * MARKER_RELIEF), xyaxes=axes, rgba=BLACK_RGBA)
     _add(world, "geom", name="marker_centre", class_="visual", type="cylinder",
@@ -266,6 +272,11 @@ def _cart(world: ET.Element, scenario: Scenario) -> None:
     _add(link, "inertial", pos=[0.5 * a.length, 0, 0], mass=a.mass, diaginertia=[0.5 * a.mass * ARM_RADIUS**2, rod, rod])
     _add(link, "geom", name="link", class_="visual", type="cylinder", fromto=[0, 0, 0, a.length, 0, 0], size=ARM_RADIUS,
          group=LINK_GROUP, rgba=GREY_RGBA)
+    # The arm as an obstacle for the wall only: a thin capsule along its axis whose end is the tip A, so a tip
+    # pressed on the surface stops there (TIP_CONTACT_RADIUS short of it) and the contact force is MuJoCo's.
+    _add(link, "geom", name=TIP_CONTACT, type="capsule", fromto=[0, 0, 0, a.length, 0, 0], size=TIP_CONTACT_RADIUS,
+         contype=ARM_CONTACT_BIT, conaffinity=0, group=3, rgba=[0, 0, 0, 0], priority=1,
+         solref=[CONTACT_TIME_CONSTANT, 1.0])
     for i, cue in enumerate(a.cues):
         _add(link, "geom", name=f"cue{i}", class_="visual", type="sphere", size=scenario.vision.cue_radius, pos=cue,
              material="glow")

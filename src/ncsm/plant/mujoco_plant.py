@@ -43,8 +43,28 @@ from numpy.typing import ArrayLike, NDArray
 
 from ncsm.errors import NcsmError
 from ncsm.plant.drives import joint_voltage, wheel_rate_voltage
-from ncsm.plant.interface import OBS_SIZE, TICK_OBS, TICK_RATE_REF, TICK_REF, TICK_T, Array, EnergyLedger, sane
-from ncsm.plant.mjcf import ARM_JOINT, CART, LINK_GROUP, MOTORS, WHEEL_JOINTS, build_mjcf, camera_name
+from ncsm.plant.interface import (
+    OBS_SIZE,
+    TICK_OBS,
+    TICK_RATE_REF,
+    TICK_REF,
+    TICK_T,
+    Array,
+    EnergyLedger,
+    WallContact,
+    sane,
+)
+from ncsm.plant.mjcf import (
+    ARM_JOINT,
+    CART,
+    LINK_GROUP,
+    MOTORS,
+    TIP_CONTACT,
+    TIP_CONTACT_RADIUS,
+    WHEEL_JOINTS,
+    build_mjcf,
+    camera_name,
+)
 from ncsm.scenario import Scenario
 from ncsm.trajectory import Quintic
 
@@ -144,6 +164,9 @@ class MujocoPlant:
         self._contact_work = 0.0  # J, work of the contact forces (slip, contact damping), ≤ 0
         self._stop_work = 0.0  # J, work of the arm's joint-limit forces, ≤ 0
         self._renderers: dict[tuple[int, int], object] = {}
+        self._arm_geom = int(model.geom(TIP_CONTACT).id)
+        self._force6 = np.zeros(6)
+        self._wall: WallContact | None = None  # the arm's contact with the wall so far (``wall_contact``)
 
     # ------------------------------------------------------------ stepping
 
@@ -208,9 +231,12 @@ class MujocoPlant:
             spin += rate[0] * rate[0] + rate[1] * rate[1]
             mj.mj_step(model, data)
             # Power of the constraint forces at the step's start, where mj_step evaluated them (qfrc_constraint = Jᵀf,
-            # so this is f·Jv). The arm touches nothing: its constraint torque is the joint limit's.
+            # so this is f·Jv). The arm's constraint torque is the joint limit's, and the wall's while it touches
+            # (booked with the stops: both only take energy).
             constraint += qfrc_constraint.dot(v0)
             limit += qfrc_constraint[arm] * rate[2]
+            if data.ncon:
+                self._note_wall_contacts()
         h = self._h
         self._work += h * work
         self._emf_free += h * emf_free
@@ -221,6 +247,30 @@ class MujocoPlant:
         raw = math.atan2(2.0 * (q[3] * q[6] + q[4] * q[5]), 1.0 - 2.0 * (q[5] * q[5] + q[6] * q[6]))
         self._phi += (raw - self._phi + math.pi) % (2.0 * math.pi) - math.pi
         self._step_count += 1
+
+    def _note_wall_contacts(self) -> None:
+        """Fold the arm's contacts of the last MuJoCo step (its capsule against the wall: nothing else meets it)
+        into ``wall_contact``."""
+        data = self._data
+        hits = np.flatnonzero((data.contact.geom == self._arm_geom).any(axis=1))
+        if not len(hits):
+            return
+        mj = _mujoco()
+        force, depth = 0.0, -math.inf
+        for c in hits.tolist():
+            mj.mj_contactForce(self._model, data, c, self._force6)
+            force = max(force, abs(float(self._force6[0])))
+            depth = max(depth, -float(data.contact.dist[c]) - TIP_CONTACT_RADIUS)
+        w = self._wall
+        t = self._step_count * self._dt
+        self._wall = WallContact(force, 1e3 * depth, t) if w is None else WallContact(
+            max(w.force_N, force), max(w.depth_mm, 1e3 * depth), w.first_s)
+
+    @property
+    def wall_contact(self) -> WallContact | None:
+        """The arm's contact with the wall so far (largest normal force, deepest, first time), None if it never
+        touched."""
+        return self._wall
 
     def _servo(self, wheel_rate_cmd: ArrayLike, theta3_ref: float, theta3_rate_ref: float) -> None:
         """Drive update: the held voltages from the commands and the true joint states (as ``BuiltinPlant``)."""
