@@ -2,6 +2,7 @@
 
 Run: ``.venv/bin/python benchmarks/bench_plant.py [--repeats 3]`` (prints the figures quoted in
 docs/dynamics.md and docs/mujoco.md; about half a minute on the project's 2-core machine).
+A fifth case drives the built-in plant on 1 cm terrain.
 
 The drive: 30 s at dt = 1 ms (30 000 steps) from rest at the origin, the arm holding 10°, the wheel
 rates of ``drive_commands`` (straight, a left arc, a turn in place, straight). Both plants are driven
@@ -26,6 +27,7 @@ import numpy as np
 from ncsm.plant.builtin import BuiltinPlant
 from ncsm.plant.interface import TICK_SIZE, Plant
 from ncsm.plant.mujoco_plant import MujocoPlant
+from ncsm.plant.terrain import Terrain
 from ncsm.scenario import Arm, Motors, Platform, Scenario, with_overrides
 
 DT = 1e-3
@@ -61,6 +63,12 @@ def drive_in_phases(plant: Plant, record_ticks: bool) -> None:
 
 def builtin() -> BuiltinPlant:
     return BuiltinPlant(SC.platform, SC.motors, SC.arm, DT, (0.0, 0.0, 0.0), 0.0)
+
+
+def on_terrain() -> BuiltinPlant:
+    """The built-in plant on 1 cm / 1 m uneven ground (``[plant] terrain_*``, seed 0's field)."""
+    terrain = Terrain.draw(0.01, 1.0, SC.platform.track, SC.platform.caster_x, np.random.default_rng(0))
+    return BuiltinPlant(SC.platform, SC.motors, SC.arm, DT, (0.0, 0.0, 0.0), 0.0, terrain=terrain)
 
 
 def mujoco() -> MujocoPlant:
@@ -107,6 +115,7 @@ def main() -> None:
         ("built-in, 10 ms windows", builtin, drive_in_ticks),
         ("built-in, one call per phase", builtin, lambda p: drive_in_phases(p, False)),
         ("built-in, per phase, ticks recorded", builtin, lambda p: drive_in_phases(p, True)),
+        ("built-in on 1 cm terrain, per phase", on_terrain, lambda p: drive_in_phases(p, False)),
         ("MuJoCo, 10 ms windows", mujoco, drive_in_ticks),
     )
     print(f"30 s drive at dt = {DT * 1e3:g} ms ({steps} steps), arm at 10°, median CPU time of {args.repeats}:")
@@ -118,6 +127,7 @@ def main() -> None:
     mj = "MuJoCo, 10 ms windows"
     for label in (c[0] for c in cases[:3]):
         print(f"  {label} / MuJoCo: {rate[label] / rate[mj]:.0f}×")
+    print(f"  terrain / flat, one call per phase: {rate[cases[3][0]] / rate[cases[1][0]]:.2f}×")
     gap = np.linalg.norm(pose[cases[0][0]][:2] - pose[mj][:2])
     print(f"  same commands: final positions {gap * 1e3:.0f} mm apart after {DURATION:g} s (MuJoCo's wheels slip, "
           f"docs/mujoco.md); the built-in ones of the three windowings differ by at most "
