@@ -7,16 +7,18 @@ command, the phase that follows (itself while it lasts) and, when the maneuver
 ends, its status and message. ``hold_until`` says until when the phase's
 command stays valid without a new sample (``Command.hold_until``).
 
-    SweepOut → SweepBack → [IdentifyLook ⇄ Move: pure CSM only] → Approach [⇄ Swing] → Look ⇄ Move
+    SweepOut → SweepBack → [IdentifyLook ⇄ Move: pure CSM only] → Approach → Look ⇄ Move
+                       [first look, arm on the wrong side of θ3 = 0: Move (back off) → Swing → Approach]
                                         ↓ (once)
                            ProbeReach → ProbeSweep → ProbeRetract → Look ⇄ Move → Engage
     any phase that fails → Retract (the arm back to its rest) → the status
 
 The baselines (``ncsm.control.calibrated``, ``ncsm.control.ibvs``) start at Approach and never probe;
 IBVS hands over from the approach to its own phases (IBVSReach → IBVSServo → IBVSLook ⇄ Move).
-Labels (``Command.phase``, records, plots): sweep, identify, approach, swing (the arm changes side of
-θ3 = 0 while the cart stands), settle (a look), step (a move), probe, engage, retract; ibvs (the IBVS
-baseline after its approach).
+Labels (``Command.phase``, records, plots): sweep, identify, approach, settle (a look), step (a move),
+back off (straight away from the wall: before a new sweep, or before the arm changes side), swing (the
+arm changes side of θ3 = 0 while the cart stands), probe, engage, retract; ibvs (the IBVS baseline after
+its approach).
 """
 
 from __future__ import annotations
@@ -573,7 +575,7 @@ class Look:
         verdict = ctx.judge(t, look_s, evidence) if ctx.probed else ctx.stop.decide(evidence)
         if not ctx.probed:
             # The first look near the goal checks the arm's side, before a step brings the cart nearer.
-            if (swing := change_side(ctx, t, enc, ctx.est.solve_joint(b))) is not None:
+            if not ctx.side_checked and (swing := change_side(ctx, t, enc, ctx.est.solve_joint(b))) is not None:
                 return Step(NO_RATES, swing)
             if error < cfg.probe_px or verdict.kind != "continue":
                 return Step(NO_RATES, ProbeReach.start(ctx, t, b, float(evidence.correction_mm[0])))
