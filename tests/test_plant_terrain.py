@@ -26,7 +26,7 @@ from ncsm.plant.terrain import Terrain, height
 from ncsm.record import result_record
 from ncsm.scenario import Arm, Motors, Platform, Scenario, ScenarioError, parse_scenario
 from ncsm.sensors.vision import VisionSensor
-from ncsm.sim import simulate
+from ncsm.sim import make_imager, simulate
 
 P, M, A = Platform(), Motors(), Arm()
 FIELD = Terrain.draw(0.01, 1.0, P.track, P.caster_x, np.random.default_rng(7))
@@ -155,7 +155,6 @@ def test_terrain_tilts_what_the_cameras_see():
     assert abs(plant.attitude[1]) > 1e-3
     images = []
     for terrain in (None, plant.terrain):
-        from ncsm.sim import make_imager
         imager = make_imager(replace(sc, vision=replace(sc.vision, noise_px=0.0, dropout=0.0)), plant,
                              np.random.default_rng(0))
         sensor = VisionSensor(imager, sc.arm, sc.vision, sc.target, sc.run.dt, terrain=terrain)

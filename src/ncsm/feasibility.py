@@ -54,7 +54,8 @@ def feasibility(scenario: Scenario) -> Feasibility:
     arm = scenario.arm
     B_W = scenario.target.B
     terrain = make_terrain(scenario)  # on uneven ground the cart starts tilted: B where its cameras see it
-    B_K = world_to_cart(scenario.start_pose, B_W) if terrain is None else terrain.to_body(scenario.start_pose, B_W)
+    B_K = (world_to_cart(scenario.start_pose, B_W) if terrain is None
+           else terrain.to_body(scenario.start_pose, B_W, scenario.target.frame[0])[0])
     rise = (B_K[2] - arm.pivot[2]) / arm.length
     lo, hi = np.radians(arm.limits_deg)
     if not -1.0 <= rise <= 1.0 or not lo <= math.asin(rise) <= hi:

@@ -110,7 +110,9 @@ def _world_to_cart(pose: Array, p_W: Array) -> Array:
     return out
 
 
-def _pairwise(kernel_fn, pose: ArrayLike, p: ArrayLike) -> Array:
+def pairwise(kernel_fn, pose: ArrayLike, p: ArrayLike) -> Array:
+    """``kernel_fn(poses (n, 3), points (n, 3)) -> (n, 3)`` over broadcast batches of poses (..., 3) and points
+    (..., 3), as contiguous rows."""
     pose, p = np.asarray(pose, dtype=float), np.asarray(p, dtype=float)
     batch = np.broadcast_shapes(pose.shape[:-1], p.shape[:-1])
     flat_pose = np.ascontiguousarray(np.broadcast_to(pose, (*batch, 3)).reshape(-1, 3))
@@ -120,12 +122,12 @@ def _pairwise(kernel_fn, pose: ArrayLike, p: ArrayLike) -> Array:
 
 def cart_to_world(pose: ArrayLike, p_K: ArrayLike) -> Array:
     """Points in K (..., 3) to W for cart pose(s) (x, y, phi) of shape (..., 3)."""
-    return _pairwise(_cart_to_world, pose, p_K)
+    return pairwise(_cart_to_world, pose, p_K)
 
 
 def world_to_cart(pose: ArrayLike, p_W: ArrayLike) -> Array:
     """Points in W (..., 3) to K for cart pose(s) (x, y, phi); inverse of cart_to_world."""
-    return _pairwise(_world_to_cart, pose, p_W)
+    return pairwise(_world_to_cart, pose, p_W)
 
 
 def target_frame(normal_W: ArrayLike) -> Array:

@@ -12,9 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ncsm.geometry import cart_to_world
 from ncsm.kinematics import tip_point
-from ncsm.plant.terrain import Terrain
+from ncsm.plant.terrain import Terrain, body_to_world
 from ncsm.scenario import Scenario
 
 UNSAFE = "unsafe"  # the record status of a run that pushed the tip into the surface
@@ -29,7 +28,7 @@ def penetration_mm(scenario: Scenario, pose: np.ndarray, theta3: np.ndarray, ter
         return 0.0
     arm = scenario.arm
     tips_K = tip_point(np.asarray(theta3, dtype=float), np.asarray(arm.pivot), arm.length)
-    tips = cart_to_world(pose, tips_K) if terrain is None else terrain.to_world(pose, tips_K)
+    tips = body_to_world(terrain, pose, tips_K)
     with np.errstate(invalid="ignore", over="ignore"):  # a diverged plant's non-finite states say nothing
         depth = -(tips - scenario.target.B) @ scenario.target.frame[0]
     depth = depth[np.isfinite(depth)]

@@ -47,7 +47,6 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ncsm.geometry import cart_to_world
 from ncsm.jit import kernel
 from ncsm.kinematics import arc_step, tip_point
 from ncsm.plant.arm import (
@@ -95,7 +94,7 @@ from ncsm.plant.interface import (
     EnergyLedger,
     sane,
 )
-from ncsm.plant.terrain import Terrain, ground_load
+from ncsm.plant.terrain import Terrain, body_to_world, ground_load
 from ncsm.scenario import Arm, Motors, PlantConfig, Platform
 from ncsm.trajectory import Quintic, quintic_at
 
@@ -669,8 +668,7 @@ class BuiltinPlant:
     def tip(self) -> Array:
         """(3,) the true tip A in W (m): the arm's kinematics at θ3 placed at the current pose (tilted on uneven
         ground)."""
-        tip_K = tip_point(self.theta3, self._arm.pivot, self._arm.length)
-        return cart_to_world(self.pose, tip_K) if self.terrain is None else self.terrain.to_world(self.pose, tip_K)
+        return body_to_world(self.terrain, self.pose, tip_point(self.theta3, self._arm.pivot, self._arm.length))
 
     @property
     def theta3_rate(self) -> float:

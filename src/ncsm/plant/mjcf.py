@@ -66,7 +66,7 @@ CHASSIS_Z = (0.05, 0.20)  # m, bottom and top of the chassis box above the groun
 ARM_RADIUS = 0.004  # m, drawn radius of the arm rod
 TIP_CONTACT_RADIUS = 1e-4  # m, the arm's collision capsule about its axis, pivot to tip: it meets only the wall
 ARM_CONTACT_BIT = 2  # contype of the arm's capsule; the wall's conaffinity has it (nothing else does)
-TIP_CONTACT = "arm_contact"  # the capsule's geom name
+TIP_CONTACT = "arm_contact"  # the capsule's geom name; also its touch sensor's and that sensor's site
 MAST_RADIUS = 0.015  # m
 MAST_DROP = 0.05  # m, the crossbar's height below the lowest camera
 HOUSING_HALF_SIZE = 0.02  # m, camera housings: cubes behind the optical centres
@@ -277,6 +277,10 @@ def _cart(world: ET.Element, scenario: Scenario) -> None:
     _add(link, "geom", name=TIP_CONTACT, type="capsule", fromto=[0, 0, 0, a.length, 0, 0], size=TIP_CONTACT_RADIUS,
          contype=ARM_CONTACT_BIT, conaffinity=0, group=3, rgba=[0, 0, 0, 0], priority=1,
          solref=[CONTACT_TIME_CONSTANT, 1.0])
+    # A touch sensor over it (its site twice as thick): the plant reads one number per step to know whether
+    # the wall touches the arm, and looks at the contacts only then.
+    _add(link, "site", name=TIP_CONTACT, type="capsule", fromto=[0, 0, 0, a.length, 0, 0], size=2 * TIP_CONTACT_RADIUS,
+         group=4, rgba=[0, 0, 0, 0])
     for i, cue in enumerate(a.cues):
         _add(link, "geom", name=f"cue{i}", class_="visual", type="sphere", size=scenario.vision.cue_radius, pos=cue,
              material="glow")
@@ -321,5 +325,6 @@ def build_mjcf(scenario: Scenario, timestep: float) -> str:
     gears = (motors.gear_ratio, motors.gear_ratio, scenario.arm.gear_ratio)
     for name, joint, gear in zip(MOTORS, (*WHEEL_JOINTS, ARM_JOINT), gears, strict=True):
         _add(actuators, "motor", name=name, joint=joint, gear=gear * motors.torque_constant)
+    _add(_add(root, "sensor"), "touch", name=TIP_CONTACT, site=TIP_CONTACT)
     ET.indent(root)
     return ET.tostring(root, encoding="unicode")

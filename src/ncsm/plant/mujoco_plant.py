@@ -165,6 +165,7 @@ class MujocoPlant:
         self._stop_work = 0.0  # J, work of the arm's joint-limit forces, ≤ 0
         self._renderers: dict[tuple[int, int], object] = {}
         self._arm_geom = int(model.geom(TIP_CONTACT).id)
+        self._touch = int(model.sensor(TIP_CONTACT).adr[0])  # the arm's touch sensor in data.sensordata
         self._force6 = np.zeros(6)
         self._wall: WallContact | None = None  # the arm's contact with the wall so far (``wall_contact``)
 
@@ -235,7 +236,7 @@ class MujocoPlant:
             # (booked with the stops: both only take energy).
             constraint += qfrc_constraint.dot(v0)
             limit += qfrc_constraint[arm] * rate[2]
-            if data.ncon:
+            if data.sensordata[self._touch] > 0.0:  # the wall touches the arm: see how
                 self._note_wall_contacts()
         h = self._h
         self._work += h * work
@@ -250,7 +251,7 @@ class MujocoPlant:
 
     def _note_wall_contacts(self) -> None:
         """Fold the arm's contacts of the last MuJoCo step (its capsule against the wall: nothing else meets it)
-        into ``wall_contact``."""
+        into ``wall_contact``; called only when its touch sensor reads a force."""
         data = self._data
         hits = np.flatnonzero((data.contact.geom == self._arm_geom).any(axis=1))
         if not len(hits):

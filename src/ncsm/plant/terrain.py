@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ncsm.geometry import cart_to_world, pairwise
 from ncsm.jit import kernel
 
 Array = NDArray[np.float64]
@@ -112,16 +113,15 @@ def _to_world(waves: Array, caster_x: float, track: float, pose: Array, p_K: Arr
 
 
 @kernel
-def world_to_body_point(waves: Array, caster_x: float, track: float, pose: Array, p_W: Array,
-                        direction: bool = False) -> Array:
-    """One point p_W (3,) in W expressed in the tilted K of the planar pose (x, y, φ); a direction if
-    ``direction`` (rotated only)."""
+def _to_body(waves: Array, caster_x: float, track: float, pose: Array, p_W: Array, d_W: Array) -> Array:
+    """A point p_W (3,) and a direction d_W (3,) of W in the tilted K of the planar pose (x, y, φ): rows (2, 3)."""
     z, pitch, roll = attitude(waves, caster_x, track, pose[0], pose[1], pose[2])
     R = body_rotation(pose[2], pitch, roll)
-    d = p_W.copy() if direction else np.array([p_W[0] - pose[0], p_W[1] - pose[1], p_W[2] - z])
-    out = np.empty(3)
+    d = np.array([p_W[0] - pose[0], p_W[1] - pose[1], p_W[2] - z])
+    out = np.empty((2, 3))
     for i in range(3):
-        out[i] = R[0, i] * d[0] + R[1, i] * d[1] + R[2, i] * d[2]
+        out[0, i] = R[0, i] * d[0] + R[1, i] * d[1] + R[2, i] * d[2]
+        out[1, i] = R[0, i] * d_W[0] + R[1, i] * d_W[1] + R[2, i] * d_W[2]
     return out
 
 
@@ -170,18 +170,20 @@ class Terrain:
 
     def to_world(self, pose: Array, p_K: Array) -> Array:
         """Points p_K (..., 3) in the tilted K of the planar poses (..., 3) to W (as ``cart_to_world``)."""
-        pose, p_K = np.broadcast_arrays(np.asarray(pose, dtype=float), np.asarray(p_K, dtype=float)[..., :3])
-        shape = np.broadcast_shapes(pose.shape[:-1], p_K.shape[:-1])
-        out = _to_world(self.waves, self.caster_x, self.track, np.ascontiguousarray(pose.reshape(-1, 3)),
-                        np.ascontiguousarray(p_K.reshape(-1, 3)))
-        return out.reshape(*shape, 3)
+        return pairwise(lambda P, Q: _to_world(self.waves, self.caster_x, self.track, P, Q), pose, p_K)
 
-    def to_body(self, pose: Array, p_W: Array, direction: bool = False) -> Array:
-        """One point (or direction) p_W (3,) in W to the tilted K of one planar pose (3,)."""
-        return world_to_body_point(self.waves, self.caster_x, self.track, np.asarray(pose, dtype=float),
-                                   np.asarray(p_W, dtype=float), direction)
+    def to_body(self, pose: Array, p_W: Array, d_W: Array) -> tuple[Array, Array]:
+        """A point p_W (3,) and a direction d_W (3,) of W in the tilted K of one planar pose (3,)."""
+        out = _to_body(self.waves, self.caster_x, self.track, np.asarray(pose, dtype=float),
+                       np.asarray(p_W, dtype=float), np.asarray(d_W, dtype=float))
+        return out[0], out[1]
 
     def contacts_K(self) -> Array:
         """(3, 3) the contacts in K: left wheel, right wheel, caster."""
         b = 0.5 * self.track
         return np.array([[0.0, b, 0.0], [0.0, -b, 0.0], [self.caster_x, 0.0, 0.0]])
+
+
+def body_to_world(terrain: Terrain | None, pose: Array, p_K: Array) -> Array:
+    """Points p_K (..., 3) of K to W for planar poses (..., 3): tilted on ``terrain``, level when it is None."""
+    return cart_to_world(pose, p_K) if terrain is None else terrain.to_world(pose, p_K)

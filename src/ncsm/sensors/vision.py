@@ -218,8 +218,7 @@ class VisionSensor:
                 return
         scene = _scene(pose, float(theta3), self._pivot, self._cues_L, self._target_W, self._normal_W)
         if self._terrain is not None:
-            scene[-2] = self._terrain.to_body(pose, self._target_W)
-            scene[-1] = self._terrain.to_body(pose, self._normal_W, direction=True)
+            scene[-2], scene[-1] = self._terrain.to_body(pose, self._target_W, self._normal_W)
         cues_uv, target_uv = self._imager.measure(scene[:-2], scene[-2], scene[-1])
         wheels = np.array(wheel_angles, dtype=float)  # a copy
         arrives = step + self._latency_steps
