@@ -247,7 +247,7 @@ def test_the_wall_stops_a_tip_pushed_into_it_and_the_contact_is_recorded():
     raised = math.radians(a.limits_deg[1])
     plants = (MujocoPlant(sc, 1e-3, pose0, raised), BuiltinPlant(sc.platform, sc.motors, a, 1e-3, pose0, raised))
     for plant in plants:
-        assert getattr(plant, "wall_contact", None) is None
+        assert plant.wall_contact is None
         drive(plant, lambda t: (0.0, 0.0), 3.0, arm=lambda t: (raised + (theta - raised) * min(t / 2.0, 1.0), 0.0))
     mj = plants[0]
     depth = [float(-(p.tip - B) @ sc.target.frame[0]) for p in plants]  # m behind the surface

@@ -290,7 +290,7 @@ class Simulation:
         return SimResult(scenario=self.scenario, belief=belief, status=status, message=message, time_s=self.t,
                          phases=tuple(self.phases), samples=tuple(self.samples), final=final,
                          diagnostics=diagnostics, penetration_mm=depth,
-                         wall_contact=getattr(plant, "wall_contact", None), **cols)
+                         wall_contact=plant.wall_contact, **cols)
 
 
 ControllerFactory = Callable[[Belief], Controller]

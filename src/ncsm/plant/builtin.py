@@ -659,6 +659,8 @@ class BuiltinPlant:
         """Arm angle θ3 (rad)."""
         return float(self._S[XA + ARM_ANGLE])
 
+    wall_contact = None  # the wall is the safety check's plane (``ncsm.safety``): the tip passes through it
+
     @property
     def attitude(self) -> tuple[float, float, float]:
         """(z, pitch, roll) of K (m, rad, rad; ``ncsm.plant.terrain``): zeros on flat ground."""

@@ -164,6 +164,12 @@ class Plant(Protocol):
         """The uneven ground the cart stands on (``ncsm.plant.terrain``), None when flat."""
         ...
 
+    @property
+    def wall_contact(self) -> WallContact | None:
+        """The arm's contact with the wall so far, by a plant that models the wall as an obstacle (MuJoCo);
+        None if it never touched or the plant's wall is only the safety check's plane (built-in)."""
+        ...
+
     def observe(self) -> Array:
         """(OBS_SIZE,) pose, wheel angles and rates, θ3 and its rate, voltages (layout OBS_*), a fresh array."""
         ...
