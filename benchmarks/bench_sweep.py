@@ -88,9 +88,10 @@ def print_rates(results: dict[str, dict[str, Any]], scenario: str, trials: int) 
     print(f"  {'strategy':17}" + "".join(f"{n:>20}" for n in names) + "".join(f"{names[0] + '/' + n:>16}"
                                                                                for n in names[1:]))
     for base in STRATEGIES:
-        rates = {n: trials / sum(r["cpu_s"][base]) for n, r in results.items()}
-        cells = "".join(f"{rates[n]:8.2f} ({1e3 / rates[n]:6.0f} ms)" for n in names)
-        ratios = "".join(f"{rates[names[0]] / rates[n]:15.1f}×" for n in names[1:])
+        rates = {n: trials / sum(r["cpu_s"][base]) if base in r["cpu_s"] else None for n, r in results.items()}
+        cells = "".join(f"{rates[n]:8.2f} ({1e3 / rates[n]:6.0f} ms)" if rates[n] else f"{'–':>20}" for n in names)
+        ratios = "".join(f"{rates[names[0]] / rates[n]:15.2f}×" if rates[n] and rates[names[0]] else f"{'–':>16}"
+                         for n in names[1:])
         print(f"  {base:17}{cells}{ratios}")
     for n, r in results.items():
         engaged = ", ".join(f"{base} {sum(e)}/{trials}" for base, e in r["engaged"].items())

@@ -4,7 +4,8 @@ each checkout it compares (HEAD, a baseline commit) with ``PYTHONPATH`` on that 
 Run: ``python benchmarks/trial_cpu.py SCENARIO TRIALS`` (the sweep file, the trials per strategy).
 
 It imports only what every version of ncsm since the sweep runner has: ``load_spec``, ``trial_scenarios``,
-``run_trial``. Trials 0 … TRIALS−1 of the sweep (base seed 0) of each strategy run one after another,
+``run_trial``, ``ScenarioError``; a strategy the version does not know (csm before it existed) is left out.
+Trials 0 … TRIALS−1 of the sweep (base seed 0) of each strategy run one after another,
 each timed by ``time.process_time``, after an untimed trial 0 of each strategy (the warm-up: it loads
 compiled kernels, or compiles them on a cold cache, where the version has any).
 """
@@ -17,17 +18,23 @@ import time
 from typing import Any
 
 import ncsm
+from ncsm.errors import ScenarioError
 from ncsm.experiments.runner import run_trial
 from ncsm.experiments.spec import load_spec, trial_scenarios
 
-STRATEGIES = ("arc", "servo-trace", "servo-horizontal")
+STRATEGIES = ("arc", "servo-trace", "servo-horizontal", "csm")
 BASE_SEED = 0
 
 
 def trial_cpu_times(scenario: str, trials: int) -> dict[str, Any]:
     """CPU time (s) of trials 0 … trials−1 of each strategy in this process, after an untimed trial 0 of each,
     and whether each engaged; with the warm-up's wall time (s) and the file the ncsm measured came from."""
-    specs = {base: load_spec(scenario, trials, BASE_SEED, [f"control.base={base}"]) for base in STRATEGIES}
+    specs = {}
+    for base in STRATEGIES:
+        try:
+            specs[base] = load_spec(scenario, trials, BASE_SEED, [f"control.base={base}"])
+        except ScenarioError:  # a strategy this version does not have
+            continue
     start = time.perf_counter()
     for spec in specs.values():
         run_trial(next(trial_scenarios(spec, [0]))[1])

@@ -16,7 +16,7 @@ from ncsm.experiments.spec import load_spec, trial_scenarios
 from ncsm.record import result_record
 from ncsm.scenario import Faults, Scenario, ScenarioError, parse_scenario
 from ncsm.sensors.camera import CameraModel, to_camera_frame
-from ncsm.sensors.faults import SensorFaults, encoder_reading, fault_rng
+from ncsm.sensors.faults import SensorFaults, fault_rng, read_encoder
 from ncsm.sensors.vision import IdealImager, VisionSensor
 from ncsm.sim import Simulation, seed_streams, simulate
 
@@ -71,10 +71,10 @@ def test_a_bumped_camera_is_a_rotation_about_its_own_x_axis():
 @settings(max_examples=200, deadline=None)
 def test_an_encoder_reads_the_nearest_whole_count(angle, counts):
     q = 2.0 * math.pi / counts
-    r = encoder_reading(angle, counts)
+    r = read_encoder(angle, counts)
     assert abs(angle - r) <= 0.5 * q + 1e-12
     assert abs(r / q - round(r / q)) < 1e-6
-    assert encoder_reading(angle, 0) == angle  # exact encoders: a copy of the angle (the algorithm's guarantee)
+    assert read_encoder(angle, 0) == angle  # exact encoders: a copy of the angle (the algorithm's guarantee)
 
 
 def test_dropped_frames_come_in_bursts_of_the_stated_mean_length_and_fraction():

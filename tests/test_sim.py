@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from dataclasses import replace
@@ -19,7 +20,7 @@ from ncsm.record import engagement_error_m, result_record
 from ncsm.scenario import Scenario, Vision, scenario_from_dict
 from ncsm.sensors.vision import Encoders, VisualSample
 from ncsm.sim import simulate
-from ncsm.trajectory import Quintic
+from ncsm.trajectory import Quintic, WheelPlan
 from reachability import reachable
 
 SHORT = replace(Scenario(), run=replace(Scenario().run, duration_s=3.0))
@@ -137,3 +138,36 @@ def test_a_held_command_samples_its_plan_at_the_tick_or_ramps_its_own_reference(
     q, v, t_ref = cmd.reference(2.0)  # the plan's midpoint: halfway, at its peak rate 1.875·Δθ/T
     assert t_ref == 2.0 and abs(q - 0.3) < 1e-12 and abs(v - 1.875 * 0.4 / 2.0) < 1e-12
     assert Command(1.0, (2.0, 3.0), 0.1, 0.25).reference(2.0) == (0.1, 0.25, 1.0)  # no plan: a copy of its own
+
+
+class WheelPlanController:
+    """Drives both wheels along one quintic each with encoder feedback (a look-then-move step's law): with
+    ``promise`` the command hands the loop the ``WheelPlan`` until the plans end, else the controller itself
+    is called at every tick."""
+
+    def __init__(self, belief, promise: bool):
+        self.promise = promise
+        self.wheels = None
+
+    def update(self, t, encoders, samples):
+        if self.wheels is None:
+            start = encoders.wheel_angles
+            plans = [Quintic.between(t, 1.5, start[i], 0.0, 0.0, start[i] + turn) for i, turn in enumerate((6.0, 9.0))]
+            self.wheels = WheelPlan(np.stack([p.coefficients for p in plans]), 8.0, 1e-3)
+        rates = self.wheels.rates(t, encoders.wheel_angles)
+        held = self.promise and t < 1.5
+        return Command(t, rates, 0.5, 0.0, phase="move", hold_until=1.5 if held else -math.inf,
+                       wheels=self.wheels if held else None)
+
+
+@pytest.mark.parametrize("counts", [0, 512])
+def test_a_wheel_plan_held_by_the_loop_runs_as_the_controller_would_at_every_tick(counts):
+    sc = replace(SHORT, faults=replace(SHORT.faults, encoder_counts=counts))
+    held = simulate(sc, controller_factory=lambda b: WheelPlanController(b, True))
+    called = simulate(sc, controller_factory=lambda b: WheelPlanController(b, False))
+    assert len(held.t) == len(called.t) == 301  # every control tick recorded, 0 … 3 s at 100 Hz
+    # The same arithmetic on the same readings (``tracked_rates``), in the plant or in the controller.
+    assert np.abs(held.wheel_rate_cmd - called.wheel_rate_cmd).max() <= 1e-12
+    assert np.abs(held.pose - called.pose).max() <= 1e-12
+    moving = held.wheel_rate_cmd[(held.t > 0.2) & (held.t < 1.3)]
+    assert np.all(moving > 0.1) and len(np.unique(moving[:, 0])) > 100  # tracked at each tick, not held

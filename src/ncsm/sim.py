@@ -44,11 +44,12 @@ from ncsm.plant.interface import (
     TICK_REF,
     TICK_SIZE,
     TICK_T,
+    TICK_WHEEL_RATES,
     WallContact,
 )
 from ncsm.safety import judge, penetration_mm
 from ncsm.scenario import Scenario
-from ncsm.sensors.faults import SensorFaults, fault_rng
+from ncsm.sensors.faults import SensorFaults, encoder_resolution, fault_rng
 from ncsm.sensors.vision import Encoders, IdealImager, Imager, VisionSensor, VisualSample
 
 
@@ -120,11 +121,11 @@ def seed_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
 class _TickRecorder:
     """The state at every control tick, in arrays that grow by doubling (no preallocation by duration).
 
-    A row is a plant tick row (``ncsm.plant.interface.TICK_*``: time, observation, reference) and the
-    wheel-rate command (2), so the plant writes held ticks straight into it (``window``)."""
+    A row is a plant tick row (``ncsm.plant.interface.TICK_*``: time, observation, reference, wheel-rate
+    command), so the plant writes held ticks straight into it (``window``)."""
 
     def __init__(self) -> None:
-        self._rows = np.empty((1024, TICK_SIZE + 2))
+        self._rows = np.empty((1024, TICK_SIZE))
         self.n = 0
 
     def window(self, k: int) -> np.ndarray:
@@ -133,9 +134,8 @@ class _TickRecorder:
             self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
         return self._rows[self.n:self.n + k]
 
-    def commit(self, k: int, wheel_rates: tuple[float, float]) -> None:
-        """The k rows of the last ``window``, filled, under one wheel-rate command."""
-        self._rows[self.n:self.n + k, TICK_SIZE:] = wheel_rates
+    def commit(self, k: int) -> None:
+        """The k rows of the last ``window``, filled."""
         self.n += k
 
     def add(self, t: float, obs: np.ndarray, wheel_rates: tuple[float, float], theta3_ref: float) -> None:
@@ -143,15 +143,16 @@ class _TickRecorder:
         row[TICK_T] = t
         row[TICK_OBS:TICK_OBS + OBS_SIZE] = obs
         row[TICK_REF] = theta3_ref
-        self.commit(1, wheel_rates)
+        row[TICK_WHEEL_RATES:TICK_WHEEL_RATES + 2] = wheel_rates
+        self.commit(1)
 
     def columns(self, start: int = 0) -> dict[str, np.ndarray]:
         """The rows from ``start`` on, as SimResult's columns (views)."""
         r = self._rows[start: self.n]
         obs = r[:, TICK_OBS:TICK_OBS + OBS_SIZE]
         return {"t": r[:, TICK_T], "pose": obs[:, OBS_POSE], "wheel_rates": obs[:, OBS_WHEEL_RATES],
-                "wheel_rate_cmd": r[:, TICK_SIZE:], "theta3": obs[:, OBS_THETA3], "theta3_ref": r[:, TICK_REF],
-                "voltages": obs[:, OBS_VOLTAGES]}
+                "wheel_rate_cmd": r[:, TICK_WHEEL_RATES:TICK_WHEEL_RATES + 2], "theta3": obs[:, OBS_THETA3],
+                "theta3_ref": r[:, TICK_REF], "voltages": obs[:, OBS_VOLTAGES]}
 
 
 ControllerInput = tuple[float, Encoders, list[VisualSample]]
@@ -187,6 +188,8 @@ class Simulation:
         self._tick = False
         self.cmd: Command | None = None
         self._ref = (0.0, 0.0, 0.0)  # the arm reference in force: θ3_ref (rad), θ̇3_ref (rad/s), its time (s)
+        self._rates = (0.0, 0.0)  # the wheel-rate set points in force (rad/s)
+        self._encoder_resolution = encoder_resolution(f.encoder_counts)  # rad per count (0: exact)
         self.samples: list[VisualSample] = []
         self.phases: list[tuple[float, str]] = []
         self._recorder = _TickRecorder()
@@ -226,9 +229,11 @@ class Simulation:
             self._tick = self.step % ce == 0
             cmd = self.cmd
             if cmd is not None and not delivered and t < cmd.hold_until:  # the controller's promise (Command)
-                if self._tick:
-                    q, v, t_ref = self._ref = cmd.reference(t)  # what the controller would send at this tick
-                    self._recorder.add(t, obs, cmd.wheel_rates, q + v * (t - t_ref))
+                if self._tick:  # what the controller would send at this tick
+                    q, v, t_ref = self._ref = cmd.reference(t)
+                    if cmd.wheels is not None:
+                        self._rates = cmd.rates(t, self._encoders(t, obs))
+                    self._recorder.add(t, obs, self._rates, q + v * (t - t_ref))
                 continue
             if self._tick or delivered or cmd is None:
                 self.samples.extend(delivered)
@@ -257,22 +262,26 @@ class Simulation:
                 end += ce
         target = min(end, self.vision.next_event_step, self.n_steps)
         n_ticks = (target - 1) // ce - step // ce if holding else 0  # ticks strictly inside the window
-        rows = self._recorder.window(n_ticks)
+        rows = self._recorder.window(n_ticks) if n_ticks else None
         self.step = target
-        if not self.plant.advance(target - step, cmd.wheel_rates, *self._ref, plan=cmd.plan if holding else None,
-                                  every=ce if holding else 0, ticks=rows):
+        if not self.plant.advance(target - step, self._rates, *self._ref, plan=cmd.plan if holding else None,
+                                  every=ce if holding else 0, ticks=rows, wheels=cmd.wheels if holding else None,
+                                  encoder_resolution=self._encoder_resolution):
             raise PlantDivergedError(f"plant diverged before t = {self.t:.3f} s: its state is non-finite, beyond "
                                      f"{DIVERGED_M:g} m, or the physics engine found it unstable")
-        if n_ticks:
-            self._recorder.commit(n_ticks, cmd.wheel_rates)
+        if rows is not None:
+            self._recorder.commit(n_ticks)
+            last = rows[-1]
             if cmd.plan is not None:
-                last = rows[-1]
                 self._ref = (float(last[TICK_REF]), float(last[TICK_RATE_REF]), float(last[TICK_T]))
+            if cmd.wheels is not None:
+                self._rates = (float(last[TICK_WHEEL_RATES]), float(last[TICK_WHEEL_RATES + 1]))
 
     def apply(self, cmd: Command) -> None:
         """The controller's answer to the last ``next_call``: held until the next call."""
         self.cmd = cmd
         self._ref = (cmd.theta3_ref, cmd.theta3_rate_ref, cmd.t)  # θ3_r(t) = θ3_ref + θ̇3_ref (t − t_ref)
+        self._rates = cmd.wheel_rates
         if not self.phases or self.phases[-1][1] != cmd.phase:
             self.phases.append((self.t, cmd.phase))
         if self._tick:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,6 +29,33 @@ def quintic_at(c: NDArray[np.float64], t: float) -> tuple[float, float, float]:
     v = a1 + tau * (2 * a2 + tau * (3 * a3 + tau * (4 * a4 + tau * 5 * a5)))
     acc = 2 * a2 + tau * (6 * a3 + tau * (12 * a4 + tau * 20 * a5))
     return q, v, acc
+
+
+@kernel
+def tracked_rates(c: NDArray[np.float64], t: float, w1: float, w2: float, gain: float,
+                  deadband: float) -> tuple[float, float]:
+    """Wheel-rate commands (rad/s) at time t that track the wheel-angle plans c (2, 8) (``quintic_at``) from
+    the encoder readings w1, w2 (rad): θ̇_i = v_i(t) + gain·(q_i(t) − w_i), the feedback left out while
+    |q_i − w_i| ≤ deadband (within a count of a quantised encoder the error is unknown: no hunting)."""
+    q1, v1, _ = quintic_at(c[0], t)
+    q2, v2, _ = quintic_at(c[1], t)
+    e1, e2 = q1 - w1, q2 - w2
+    return v1 + (gain * e1 if abs(e1) > deadband else 0.0), v2 + (gain * e2 if abs(e2) > deadband else 0.0)
+
+
+class WheelPlan(NamedTuple):
+    """A base move's promise to the loop (``ncsm.control.Command.wheels``): until the command's
+    ``hold_until``, the wheel-rate command at each control tick is ``tracked_rates`` of these plans from
+    that tick's encoder readings, so the loop (or the plant, in one compiled call) runs the feedback."""
+
+    coefficients: NDArray[np.float64]  # (2, 8): the left and right wheel-angle quintics' (t0, T, a0, …, a5)
+    gain: float  # 1/s
+    deadband: float  # rad
+
+    def rates(self, t: float, wheel_angles: NDArray[np.float64]) -> tuple[float, float]:
+        """The wheel-rate commands (rad/s) at t from the encoders' wheel angles (2,) rad."""
+        w1, w2 = wheel_angles.tolist()
+        return tracked_rates(self.coefficients, t, w1, w2, self.gain, self.deadband)
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,9 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from ncsm.control.base_geometry import arc_to_target
+from ncsm.jit import kernel
 from ncsm.kinematics import wheel_rates
-from ncsm.smallmat import lstsq
+from ncsm.smallmat import lstsq, matmul, matvec
 
 
 class BaseView(NamedTuple):
@@ -56,22 +57,75 @@ class BaseStrategy(Protocol):
         ...
 
 
-def _stack_projection(blocks: list[np.ndarray]) -> np.ndarray:
-    """Per-camera row blocks (k_c, 2) into one block-diagonal P (Σk_c, 2·n_cam)."""
-    P = np.zeros((sum(len(b) for b in blocks), 2 * len(blocks)))
-    row = 0
-    for c, block in enumerate(blocks):
-        P[row:row + len(block), 2 * c:2 * c + 2] = block
-        row += len(block)
+# The laws run at every frame of the approach and every look: compiled, on the view's arrays.
+
+
+@kernel
+def _trace_normals(b_uv: np.ndarray, closest: np.ndarray) -> np.ndarray:
+    """``trace_normals`` from B's images and the closest trace points (n_cam, 2), px."""
+    n = b_uv.shape[0]
+    P = np.zeros((n, 2 * n))
+    for c in range(n):
+        e0, e1 = b_uv[c, 0] - closest[c, 0], b_uv[c, 1] - closest[c, 1]
+        h = max(math.hypot(e0, e1), 1e-12)
+        P[c, 2 * c], P[c, 2 * c + 1] = e0 / h, e1 / h
     return P
+
+
+@kernel
+def _row_projection(row_point: np.ndarray) -> np.ndarray:
+    """``ServoHorizontal.projection``: per camera the u row where the trace spans B's row, else both rows."""
+    n = row_point.shape[0]
+    rows = 0
+    for c in range(n):
+        rows += 1 if math.isfinite(row_point[c, 0]) else 2
+    P = np.zeros((rows, 2 * n))
+    r = 0
+    for c in range(n):
+        P[r, 2 * c] = 1.0
+        r += 1
+        if not math.isfinite(row_point[c, 0]):
+            P[r, 2 * c + 1] = 1.0
+            r += 1
+    return P
+
+
+@kernel
+def _row_offsets(b_uv: np.ndarray, closest: np.ndarray, row_point: np.ndarray) -> np.ndarray:
+    """(2·n_cam,) B's images less the trace points ``ServoHorizontal`` measures from: on B's row where the trace
+    spans it, else the closest, px."""
+    n = b_uv.shape[0]
+    e = np.empty(2 * n)
+    for c in range(n):
+        ref = row_point[c] if math.isfinite(row_point[c, 0]) else closest[c]
+        e[2 * c], e[2 * c + 1] = b_uv[c, 0] - ref[0], b_uv[c, 1] - ref[1]
+    return e
+
+
+@kernel
+def _row_error(b_uv: np.ndarray, closest: np.ndarray, row_point: np.ndarray) -> float:
+    """``ServoHorizontal.error_px``: the largest per-camera |u_B − u_trace(v_B)|, or distance to the closest
+    trace point where the trace does not span B's row, px."""
+    worst = -math.inf
+    for c in range(b_uv.shape[0]):
+        if math.isfinite(row_point[c, 0]):
+            err = abs(b_uv[c, 0] - row_point[c, 0])
+        else:
+            err = math.hypot(b_uv[c, 0] - closest[c, 0], b_uv[c, 1] - closest[c, 1])
+        worst = max(worst, err)
+    return worst
+
+
+@kernel
+def _inverse(P: np.ndarray, J: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """Δθ = −(P J)⁺ P e (rad): the wheel turns that remove the projected error P e to first order."""
+    return -lstsq(matmul(P, J), matvec(P, e))
 
 
 def trace_normals(view: BaseView) -> np.ndarray:
     """P (n_cam, 2·n_cam) of the trace normals: n_c the unit vector from the closest trace point to B, so
     n_c·(B − closest) = |δ_c|, the distance across the trace."""
-    e = view.b_uv - view.closest
-    h = np.maximum(np.hypot(e[:, 0], e[:, 1]), 1e-12)
-    return _stack_projection([(e[c] / h[c])[None, :] for c in range(len(e))])
+    return _trace_normals(view.b_uv, view.closest)
 
 
 class ServoTrace:
@@ -100,8 +154,7 @@ class ServoTrace:
         return trace_normals(view) if self.reduction == "normal" else np.eye(view.b_uv.size)
 
     def direction(self, view: BaseView) -> np.ndarray:
-        P = self.projection(view)
-        return -lstsq(P @ view.J, P @ (view.b_uv - view.closest).ravel())
+        return _inverse(self.projection(view), view.J, (view.b_uv - view.closest).ravel())
 
 
 class ServoHorizontal:
@@ -116,23 +169,14 @@ class ServoHorizontal:
     name = "servo-horizontal"
     uses_rows = True
 
-    def _reference(self, view: BaseView) -> np.ndarray:
-        """(n_cam, 2) the trace point each camera's error is measured from: on B's row, else the closest."""
-        spans = np.isfinite(view.row_point[:, :1])
-        return np.where(spans, view.row_point, view.closest)
-
     def error_px(self, view: BaseView) -> float:
-        e = view.b_uv - view.closest
-        horizontal = np.isfinite(view.row_point[:, 0])
-        return float(np.max(np.where(horizontal, np.abs(view.b_uv[:, 0] - view.row_point[:, 0]), np.hypot(e[:, 0], e[:, 1]))))
+        return _row_error(view.b_uv, view.closest, view.row_point)
 
     def projection(self, view: BaseView) -> np.ndarray:
-        u_row, both = np.array([[1.0, 0.0]]), np.eye(2)
-        return _stack_projection([u_row if np.isfinite(p[0]) else both for p in view.row_point])
+        return _row_projection(view.row_point)
 
     def direction(self, view: BaseView) -> np.ndarray:
-        P = self.projection(view)
-        return -lstsq(P @ view.J, P @ (view.b_uv - self._reference(view)).ravel())
+        return _inverse(self.projection(view), view.J, _row_offsets(view.b_uv, view.closest, view.row_point))
 
 
 class PureCSM(ServoTrace):

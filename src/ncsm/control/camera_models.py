@@ -31,7 +31,7 @@ from ncsm.csm.estimation import (
     moments,
 )
 from ncsm.csm.model import srt
-from ncsm.csm.targeting import closest, signed_distance, trace_coefficients
+from ncsm.csm.targeting import closest, search_grid, signed_distance, trace_coefficients
 from ncsm.csm.weights import proximity_weight
 from ncsm.errors import EstimationError
 from ncsm.jit import kernel
@@ -158,18 +158,20 @@ def _row_point(T: Array, lo: float, hi: float, y: float) -> tuple[bool, float]:
 
 
 @kernel
-def _perceive(T: Array, Cs: Array, depth_ref: Array, reference: Array, x: Array, principal: Array, lo: float,
-              hi: float, with_rows: bool):
+def _perceive(T: Array, Cs: Array, depth_ref: Array, reference: Array, x: Array, principal: Array, grid: Array,
+              with_rows: bool):
     """``CameraSpaceEstimator.perceive`` for traces T (J, 3, 2), fits Cs (J, 6) flattened to depths Z_r (J,)
-    at ``reference`` and B's images x (J, 2) relative to the principal points (J, 2)."""
+    at ``reference`` and B's images x (J, 2) relative to the principal points (J, 2); the joint limits'
+    ``search_grid``."""
     ok, p_KB = _locate(Cs, depth_ref, reference, x)
+    lo, hi = grid[0, 0], grid[-1, 0]
     J = T.shape[0]
     closest = np.empty((J, 2))
     row = np.full((J, 2), np.nan)
     delta, theta = np.empty(J), np.empty(J)
     for j in range(J):
         Tj = T[j:j + 1]
-        delta[j], theta[j] = signed_distance(Tj, lo, hi, x[j])
+        delta[j], theta[j] = signed_distance(Tj, grid, x[j])
         closest[j] = _tip_image(Tj, theta[j]) + principal[j]
         if with_rows:
             found, th_row = _row_point(Tj, lo, hi, x[j, 1])
@@ -211,6 +213,7 @@ class CameraSpaceEstimator:
         self.b = belief
         self.width = math.radians(width_deg if width_deg is not None else belief.control.terminal_width_deg)
         self.limits = belief.arm.limits
+        self._grid = search_grid(*self.limits)  # the trace searches' first points (``closest``)
         n_cam = len(belief.cameras)
         self._principal = np.stack([cam.principal_px for cam in belief.cameras])  # (n_cam, 2)
         self._origin = belief.arm.pivot.copy()  # positions are stored relative to it (well-conditioned sums)
@@ -334,9 +337,9 @@ class CameraSpaceEstimator:
         ``with_rows``, the trace point on B's image row (n_cam, 2) px (NaN where the trace does not span
         it, or not asked for)."""
         assert self._traces is not None and self._C is not None
-        lo, hi = self.limits
         ok, p_KB, *traces = _perceive(self._traces, self._C, self._depth_ref, self._reference,
-                                      np.ascontiguousarray(b_uv - self._principal), self._principal, lo, hi, with_rows)
+                                      np.ascontiguousarray(b_uv - self._principal), self._principal, self._grid,
+                                      with_rows)
         if not ok:
             raise EstimationError("the camera models do not triangulate B")
         return p_KB, *traces
@@ -371,5 +374,4 @@ class CameraSpaceEstimator:
     def solve_joint(self, b_uv: np.ndarray) -> float:
         """θ3 that best puts the tip on B's image in all cameras (least squares over cameras)."""
         assert self._traces is not None
-        lo, hi = self.limits
-        return float(closest(self._traces, lo, hi, np.ascontiguousarray(b_uv - self._principal))[0])
+        return float(closest(self._traces, self._grid, np.ascontiguousarray(b_uv - self._principal))[0])

@@ -37,17 +37,20 @@ ANCHOR_U, ANCHOR_V, ANCHOR_THETA, NEWEST_U, NEWEST_V, NEWEST_THETA, SLOPE_U, SLO
 
 @kernel
 def _step(uv: np.ndarray, theta3: float, tracks: np.ndarray, rejected: np.ndarray, gate_px: float,
-          reset_frames: int, moved: np.ndarray, judge_moves: bool) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray]:
+          reset_frames: int, moved: np.ndarray, judge_moves: bool, reject: np.ndarray, candidate: np.ndarray,
+          common: np.ndarray) -> tuple[bool, int]:
     """Fold one sample's cue images uv (J, M, 2) into the tracks (J, M, 8) and rejection counts (J, M), in
-    place, cameras ``moved`` (J,) restarting their tracks; the detections rejected (J, M). With
-    ``judge_moves``: if some camera's every seen cue (≥ 2) is beyond the gate with one common displacement,
-    nothing is updated and (False, _, those cameras (J,), their displacement (J, 2)) comes back, for the
-    caller to decide whether they moved."""
+    place, cameras ``moved`` (J,) restarting their tracks; the detections rejected go to ``reject`` (J, M)
+    and their number is returned. With ``judge_moves``: if some camera's every seen cue (≥ 2) is beyond the
+    gate with one common displacement, nothing is updated and False comes back with those cameras in
+    ``candidate`` (J,) and their displacement in ``common`` (J, 2), for the caller to decide whether they
+    moved. (Outputs in place: this runs at every frame.)"""
     J, M = uv.shape[0], uv.shape[1]
     offset = np.empty((J, M, 2))
     far = np.zeros((J, M), dtype=np.bool_)
-    candidate = np.zeros(J, dtype=np.bool_)
-    common = np.full((J, 2), np.nan)
+    candidate[:] = False
+    common[:] = np.nan
+    reject[:] = False
     for j in range(J):
         n_seen = 0
         all_far = True
@@ -73,9 +76,9 @@ def _step(uv: np.ndarray, theta3: float, tracks: np.ndarray, rejected: np.ndarra
             coherent = coherent and math.hypot(d[k, 0] - c0, d[k, 1] - c1) <= gate_px
         candidate[j] = coherent
         common[j, 0], common[j, 1] = c0, c1
-    reject = np.zeros((J, M), dtype=np.bool_)
     if candidate.any():
-        return False, reject, candidate, common
+        return False, 0
+    n_reject = 0
     for j in range(J):
         for m in range(M):
             if not math.isfinite(uv[j, m, 0]):
@@ -87,6 +90,7 @@ def _step(uv: np.ndarray, theta3: float, tracks: np.ndarray, rejected: np.ndarra
                 restart = moved[j] or rejected[j, m] >= reset_frames
                 if not restart:
                     reject[j, m] = True
+                    n_reject += 1
                     continue
             rejected[j, m] = 0
             t = tracks[j, m]
@@ -99,7 +103,7 @@ def _step(uv: np.ndarray, theta3: float, tracks: np.ndarray, rejected: np.ndarra
                     t[SLOPE_V] = (uv[j, m, 1] - t[ANCHOR_V]) / d_theta
                 t[ANCHOR_U], t[ANCHOR_V], t[ANCHOR_THETA] = uv[j, m, 0], uv[j, m, 1], theta3
             t[NEWEST_U], t[NEWEST_V], t[NEWEST_THETA] = uv[j, m, 0], uv[j, m, 1], theta3
-    return True, reject, candidate, common
+    return True, n_reject
 
 
 class CueGate:
@@ -112,6 +116,9 @@ class CueGate:
         self._tracks[..., SLOPE_U:] = 0.0  # px/rad: a cue stands until it is seen to move
         self._rejected = np.zeros((n_cameras, n_cues), dtype=np.int64)  # consecutive rejections
         self._none_moved = np.zeros(n_cameras, dtype=np.bool_)
+        self._reject = np.zeros((n_cameras, n_cues), dtype=np.bool_)  # ``_step``'s outputs
+        self._candidate = np.zeros(n_cameras, dtype=np.bool_)
+        self._common = np.zeros((n_cameras, 2))
         self.rejections = 0  # detections rejected so far
 
     def predict(self, theta3: float) -> np.ndarray:
@@ -128,17 +135,18 @@ class CueGate:
         uv = sample.cues_uv
         theta3 = float(sample.encoders.theta3)
         args = (uv, theta3, self._tracks, self._rejected, self.gate_px, self.reset_frames)
-        done, reject, candidate, common = _step(*args, self._none_moved, True)
+        outputs = (self._reject, self._candidate, self._common)
+        done, n_reject = _step(*args, self._none_moved, True, *outputs)
         report = []
         if not done:  # some camera's cues all jumped alike: it moved if B jumped with them
-            jump = b_jump()
+            jump, candidate, common = b_jump(), self._candidate.copy(), self._common.copy()
             moved = np.zeros_like(candidate)
             for j in np.flatnonzero(candidate):
                 moved[j] = jump is not None and bool(np.isfinite(jump[j]).all()) and (
                     math.hypot(*(jump[j] - common[j])) <= max(self.gate_px, 0.2 * math.hypot(*common[j])))
             report = [(int(j), sample.t_taken) for j in np.flatnonzero(moved)]
-            _, reject, _, _ = _step(*args, moved, False)
-        if not reject.any():
+            _, n_reject = _step(*args, moved, False, *outputs)
+        if n_reject == 0:
             return sample, report
-        self.rejections += int(reject.sum())
-        return sample._replace(cues_uv=np.where(reject[..., None], np.nan, uv)), report
+        self.rejections += n_reject
+        return sample._replace(cues_uv=np.where(self._reject[..., None], np.nan, uv)), report

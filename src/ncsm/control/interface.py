@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from typing import NamedTuple, Protocol
 
 from ncsm.sensors.vision import Encoders, VisualSample
-from ncsm.trajectory import Quintic
+from ncsm.trajectory import Quintic, WheelPlan
 
 
 class Command(NamedTuple):
@@ -35,6 +35,9 @@ class Command(NamedTuple):
     from ``plan`` at that tick (or held as above when ``plan`` is None); the
     loop then samples it itself instead of calling ``update``. The default
     (−inf) promises nothing: ``update`` is called at every tick.
+    wheels: with a hold, the wheel rates are not held but tracked: at each tick
+    inside it they are ``wheels.rates`` of that tick's encoder readings (a
+    look-then-move step's wheel-angle feedback, ``ncsm.trajectory.WheelPlan``).
     """
 
     t: float
@@ -46,6 +49,7 @@ class Command(NamedTuple):
     plan: Quintic | None = None
     hold_until: float = -math.inf
     message: str = ""
+    wheels: WheelPlan | None = None
 
     def reference(self, t: float) -> tuple[float, float, float]:
         """The arm reference (θ3_r, θ̇3_r, t_ref) this command promises for a control tick at t (s) inside its
@@ -55,6 +59,11 @@ class Command(NamedTuple):
             return self.theta3_ref, self.theta3_rate_ref, self.t
         q, v, _ = self.plan.evaluate(t)
         return q, v, t
+
+    def rates(self, t: float, encoders: Encoders) -> tuple[float, float]:
+        """The wheel-rate commands (rad/s) this command promises for a control tick at t (s) inside its hold,
+        from the encoders read there: its own, or tracked along ``wheels``."""
+        return self.wheel_rates if self.wheels is None else self.wheels.rates(t, encoders.wheel_angles)
 
 
 class Controller(Protocol):

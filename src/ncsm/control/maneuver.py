@@ -67,7 +67,7 @@ from ncsm.control.stopping import StopRule
 from ncsm.errors import EstimationError
 from ncsm.sensors.camera import camera_table
 from ncsm.sensors.vision import Encoders, VisualSample
-from ncsm.trajectory import Quintic
+from ncsm.trajectory import Quintic, WheelPlan
 
 MAX_RESWEEPS = 2  # sweeps after a camera moved before the maneuver gives up ("aborted")
 
@@ -148,7 +148,7 @@ class CSMManeuver:
         if step.status is not None and step.status != "engaged" and not isinstance(self.phase, Retract):
             return self._fail(t, encoders, step.status, step.message)
         self.phase = step.next
-        return self._command(t, step.rates, step.status, step.message)
+        return self._command(t, step.rates, step.status, step.message, step.wheels)
 
     def _fail(self, t: float, encoders: Encoders, status: str, message: str) -> Command:
         """End with ``status``, once the cart stands and the arm is back at its rest (``Retract``)."""
@@ -169,11 +169,11 @@ class CSMManeuver:
                           label="back off")
 
     def _command(self, t: float, rates: np.ndarray | tuple[float, float], status: str | None = None,
-                 message: str = "") -> Command:
+                 message: str = "", wheels: WheelPlan | None = None) -> Command:
         plan = self.ctx.arm_plan
         q, v, _ = plan.evaluate(t)
         return Command(t, (float(rates[0]), float(rates[1])), q, v, status=status, phase=self.phase.label,
-                       plan=plan, hold_until=self.phase.hold_until(self.ctx, t), message=message)
+                       plan=plan, hold_until=self.phase.hold_until(self.ctx, t), message=message, wheels=wheels)
 
     def estimates(self) -> dict:
         """The current C estimates (n_cam, 6) and the camera-space error log (lists, appended to as the

@@ -41,7 +41,7 @@ from ncsm.control.refinement import SecantJacobian, SecantStep
 from ncsm.control.stopping import Evidence, StopRule, Verdict, standard_error
 from ncsm.scenario import Control
 from ncsm.sensors.vision import Encoders, VisualSample
-from ncsm.trajectory import Quintic
+from ncsm.trajectory import Quintic, WheelPlan
 
 SETTLE_S = 0.15  # s the wheels get to come to rest before frames are averaged
 SWEEP_MARGIN = math.radians(1.0)  # rad the sweep keeps from the lower joint limit
@@ -137,9 +137,11 @@ class Context:
         # Plain floats: this runs at every controller call.
         w1, w2 = enc.wheel_angles.tolist()
         r1, r2, r3 = self._read
-        self.wheel_count = _smallest_step(_smallest_step(self.wheel_count, abs(w1 - r1)), abs(w2 - r2))
-        self.theta3_count = _smallest_step(self.theta3_count, abs(enc.theta3 - r3))
         self._read = (w1, w2, enc.theta3)
+        if w1 != r1 or w2 != r2:  # a wheel moved (or the first reading): its change may be the smallest yet
+            self.wheel_count = _smallest_step(_smallest_step(self.wheel_count, abs(w1 - r1)), abs(w2 - r2))
+        if enc.theta3 != r3:
+            self.theta3_count = _smallest_step(self.theta3_count, abs(enc.theta3 - r3))
 
     def arm_tolerance(self) -> float:
         """How close θ3 must come to its goal (rad): ``engage_tolerance_deg``, or one count of the encoder if
@@ -273,6 +275,7 @@ class Step(NamedTuple):
     next: Phase
     status: str | None = None  # set when the maneuver ends
     message: str = ""
+    wheels: WheelPlan | None = None  # the rates track this plan at the ticks of the hold (``Command.wheels``)
 
 
 class Phase(Protocol):
@@ -608,7 +611,8 @@ class Look:
 
 class Move:
     """A base move by wheel-angle increments Δθ: a rest-to-rest quintic per wheel, tracked with wheel-angle
-    feedback from the encoders at every control tick; at rest, ``then(t)`` is the next phase."""
+    feedback from the encoders at every control tick (``tracked_rates``); at rest, ``then(t)`` is the next
+    phase. Until the plans end, the feedback is a promise (``WheelPlan``) the loop keeps between samples."""
 
     needs_target = True
 
@@ -616,6 +620,8 @@ class Move:
         self.plans = plans
         self.then = then
         self.label = label
+        self.coefficients = np.stack([p.coefficients for p in plans])
+        self.end = plans[0].t0 + plans[0].T
 
     @classmethod
     def start(cls, ctx: Context, t: float, enc: Encoders, d_theta: np.ndarray, then: Callable[[float], Phase],
@@ -635,18 +641,15 @@ class Move:
         return max(0.4, 1.875 * float(np.max(np.abs(d_theta))) / (0.25 * v_max))
 
     def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
-        rates = np.empty(2)
-        for i, plan in enumerate(self.plans):
-            q, v, _ = plan.evaluate(t)
-            error = q - enc.wheel_angles[i]
-            # Within one count of a quantised encoder the error is unknown: no feedback (no hunting).
-            rates[i] = v + (WHEEL_ANGLE_GAIN * error if abs(error) > ctx.wheel_count else 0.0)
-        if self.plans[0].done(t) and np.all(np.abs(rates) < 1e-3):
+        # Within one count of a quantised encoder the error is unknown: no feedback inside it.
+        wheels = WheelPlan(self.coefficients, WHEEL_ANGLE_GAIN, ctx.wheel_count)
+        rates = wheels.rates(t, enc.wheel_angles)
+        if t >= self.end and abs(rates[0]) < 1e-3 and abs(rates[1]) < 1e-3:
             return Step(NO_RATES, self.then(t))
-        return Step(rates, self)
+        return Step(rates, self, wheels=wheels)
 
     def hold_until(self, ctx: Context, t: float) -> float:
-        return -math.inf  # wheel-angle feedback at every tick
+        return self.end if t < self.end else -math.inf  # after the plans' end, each tick checks for rest
 
 
 # ---------------------------------------------------------------- pure CSM for the base: identification

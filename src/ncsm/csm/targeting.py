@@ -78,8 +78,21 @@ def _grid(lo: float, hi: float, g: int) -> float:
 
 
 @kernel
-def closest(T: Array, lo: float, hi: float, x: Array) -> tuple[float, Array, Array]:
-    """θ3 in [lo, hi] minimising φ = Σ_j |h_j(θ3) − x_j|² for targets x (J, 2), traces T (J, 3, 2).
+def search_grid(lo: float, hi: float) -> Array:
+    """(GRID, 3): θ3, cos θ3, sin θ3 at the GRID points over the joint limits [lo, hi] (rad) that ``closest``
+    searches first; made once per arm, as the searches run at every frame and the trigonometry would
+    cost most of them."""
+    out = np.empty((GRID, 3))
+    for g in range(GRID):
+        th = _grid(lo, hi, g)
+        out[g, 0], out[g, 1], out[g, 2] = th, math.cos(th), math.sin(th)
+    return out
+
+
+@kernel
+def closest(T: Array, grid: Array, x: Array) -> tuple[float, Array, Array]:
+    """θ3 in the limits minimising φ = Σ_j |h_j(θ3) − x_j|² for targets x (J, 2), traces T (J, 3, 2), the
+    limits' ``search_grid`` given.
 
     Returns θ3, the images there (J, 2) and their derivative along θ3 (J, 2). Newton steps on
     ½φ' = Σ (h − x)·h' are kept inside a bracket [left, right] that starts at the grid neighbours of the
@@ -89,8 +102,7 @@ def closest(T: Array, lo: float, hi: float, x: Array) -> tuple[float, Array, Arr
     J = T.shape[0]
     best, m = math.inf, 0
     for g in range(GRID):
-        th = _grid(lo, hi, g)
-        co, si = math.cos(th), math.sin(th)
+        co, si = grid[g, 1], grid[g, 2]
         phi = 0.0
         for j in range(J):
             for i in range(2):
@@ -98,9 +110,9 @@ def closest(T: Array, lo: float, hi: float, x: Array) -> tuple[float, Array, Arr
                 phi += r * r
         if phi < best:
             best, m = phi, g
-    theta = _grid(lo, hi, m)
-    left = _grid(lo, hi, max(m - 1, 0))
-    right = _grid(lo, hi, min(m + 1, GRID - 1))
+    theta = grid[m, 0]
+    left = grid[max(m - 1, 0), 0]
+    right = grid[min(m + 1, GRID - 1), 0]
     for _ in range(NEWTON_MAX):
         co, si = math.cos(theta), math.sin(theta)
         g1 = gp = 0.0
@@ -135,27 +147,28 @@ def closest(T: Array, lo: float, hi: float, x: Array) -> tuple[float, Array, Arr
 
 
 @kernel
-def signed_distance(T: Array, lo: float, hi: float, x: Array) -> tuple[float, float]:
-    """δ (px) and its θ3 for one camera's trace T (1, 3, 2) and image point x (2,): ``distance_to_trace``."""
-    theta, h, t = closest(T, lo, hi, x.reshape(1, 2))
+def signed_distance(T: Array, grid: Array, x: Array) -> tuple[float, float]:
+    """δ (px) and its θ3 for one camera's trace T (1, 3, 2) and image point x (2,), the limits'
+    ``search_grid`` given: ``distance_to_trace``."""
+    theta, h, t = closest(T, grid, x.reshape(1, 2))
     o0, o1 = x[0] - h[0, 0], x[1] - h[0, 1]
     cross = t[0, 0] * o1 - t[0, 1] * o0
     return (-1.0 if cross < 0 else 1.0) * math.hypot(o0, o1), theta
 
 
 @kernel
-def _distances(T: Array, lo: float, hi: float, x: Array) -> tuple[Array, Array]:
+def _distances(T: Array, grid: Array, x: Array) -> tuple[Array, Array]:
     delta, theta = np.empty(x.shape[0]), np.empty(x.shape[0])
     for n in range(x.shape[0]):
-        delta[n], theta[n] = signed_distance(T, lo, hi, x[n])
+        delta[n], theta[n] = signed_distance(T, grid, x[n])
     return delta, theta
 
 
 @kernel
-def _joints(T: Array, lo: float, hi: float, x: Array) -> Array:
+def _joints(T: Array, grid: Array, x: Array) -> Array:
     out = np.empty(x.shape[0])
     for n in range(x.shape[0]):
-        out[n] = closest(T, lo, hi, x[n])[0]
+        out[n] = closest(T, grid, x[n])[0]
     return out
 
 
@@ -172,7 +185,7 @@ def distance_to_trace(C: ArrayLike, pivot: ArrayLike, length: float, limits: Arr
     """
     T = trace_coefficients(np.asarray(C, dtype=float).reshape(1, 6), np.asarray(pivot, dtype=float), float(length))
     x = np.asarray(x, dtype=float)
-    delta, theta = _distances(T, *_limits(limits), np.ascontiguousarray(x.reshape(-1, 2)))
+    delta, theta = _distances(T, search_grid(*_limits(limits)), np.ascontiguousarray(x.reshape(-1, 2)))
     return delta.reshape(x.shape[:-1]), theta.reshape(x.shape[:-1])
 
 
@@ -187,7 +200,7 @@ def solve_joint(Cs: ArrayLike, pivot: ArrayLike, length: float, limits: ArrayLik
     T = trace_coefficients(Cs, np.asarray(pivot, dtype=float), float(length))
     x = np.asarray(x_targets, dtype=float)
     J = len(Cs)
-    out = _joints(T, *_limits(limits), np.ascontiguousarray(x.reshape(-1, J, 2)))
+    out = _joints(T, search_grid(*_limits(limits)), np.ascontiguousarray(x.reshape(-1, J, 2)))
     return out.reshape(x.shape[:-2]) if x.ndim > 2 else out[0]
 
 

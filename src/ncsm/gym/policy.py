@@ -57,7 +57,8 @@ class CSMPolicy:
         held = self._held
         if held is not None and not samples and t < held.hold_until:
             q, v, t_ref = held.reference(t)
-            return held._replace(t=t_ref, theta3_ref=q, theta3_rate_ref=v, hold_until=-math.inf)
+            return held._replace(t=t_ref, wheel_rates=held.rates(t, encoders), theta3_ref=q, theta3_rate_ref=v,
+                                 hold_until=-math.inf, wheels=None)
         self._held = self._controller.update(t, encoders, samples)
         return self._held._replace(hold_until=-math.inf)  # the env calls at every tick: no hold to run
 

@@ -90,13 +90,15 @@ from ncsm.plant.interface import (
     TICK_REF,
     TICK_SIZE,
     TICK_T,
+    TICK_WHEEL_RATES,
     Array,
     EnergyLedger,
+    encoder_reading,
     sane,
 )
 from ncsm.plant.terrain import Terrain, body_to_world, ground_load
 from ncsm.scenario import Arm, Motors, PlantConfig, Platform
-from ncsm.trajectory import Quintic, quintic_at
+from ncsm.trajectory import Quintic, WheelPlan, quintic_at, tracked_rates
 
 # Layout of the state vector.
 XW = 0  # 6 entries: wheels' ξ (i1, i2, θ̇1, θ̇2, V1, V2)
@@ -188,9 +190,11 @@ def _transition(m: Array, Phi: int, S: Array, x: int) -> None:
 
 @kernel
 def _advance(S: Array, m: Array, n: int, w1: float, w2: float, theta3_ref: float, theta3_rate_ref: float,
-             t_ref: float, plan: Array, every: int, ticks: Array) -> bool:
+             t_ref: float, plan: Array, every: int, ticks: Array, wheels: Array, gain: float, deadband: float,
+             resolution: float) -> bool:
     """Advance the state S by n steps of the plant with maps m (``BuiltinPlant.advance``); ``plan`` is empty
-    or a plan's 8 coefficients. Returns whether the state stayed sane (``ncsm.plant.interface.sane``)."""
+    or a plan's 8 coefficients, ``wheels`` empty or a ``WheelPlan``'s (2, 8) with its gain and deadband, read
+    through encoders of ``resolution``. Returns whether the state stayed sane (``ncsm.plant.interface.sane``)."""
     servo_every, dt, lo, hi = int(m[SERVO_EVERY]), m[DT], m[LO], m[HI]
     mass, length, inertia = m[ARM_MASS], m[ARM_LENGTH], m[INERTIA_ARM]
     A = XA  # the arm's ξ
@@ -203,12 +207,17 @@ def _advance(S: Array, m: Array, n: int, w1: float, w2: float, theta3_ref: float
             if plan.shape[0] == 8:
                 theta3_ref, theta3_rate_ref, _ = quintic_at(plan, t)
                 t_ref = t
+            if wheels.shape[0] == 2:
+                w1, w2 = tracked_rates(wheels, t, encoder_reading(S[THETA], resolution),
+                                       encoder_reading(S[THETA + 1], resolution), gain, deadband)
             if row < ticks.shape[0]:
                 _observe(S)
                 ticks[row, TICK_T] = t
                 ticks[row, TICK_OBS:TICK_OBS + OBS_SIZE] = S[OBS:]
                 ticks[row, TICK_REF] = theta3_ref + theta3_rate_ref * (t - t_ref)
                 ticks[row, TICK_RATE_REF] = theta3_rate_ref
+                ticks[row, TICK_WHEEL_RATES] = w1
+                ticks[row, TICK_WHEEL_RATES + 1] = w2
                 row += 1
         if k % servo_every == 0:
             T, lim = m[SERVO_PERIOD], m[VOLTAGE_LIMIT]
@@ -551,6 +560,7 @@ class Traction:
 _NO_PLAN = np.zeros(0)
 _NO_PLAN.setflags(write=False)  # as a plan's coefficients are (one compiled signature)
 _NO_TICKS = np.zeros((0, TICK_SIZE))
+_NO_WHEELS = np.zeros((0, 8))
 
 
 class BuiltinPlant:
@@ -605,14 +615,18 @@ class BuiltinPlant:
     # ------------------------------------------------------------ stepping
 
     def advance(self, n: int, wheel_rate_cmd: ArrayLike, theta3_ref: float, theta3_rate_ref: float,
-                t_ref: float, plan: Quintic | None = None, every: int = 0, ticks: Array | None = None) -> bool:
-        """Advance n steps of dt (the ``Plant`` protocol): wheel rates (2,) rad/s held, the arm reference
-        θ3_r(t) = theta3_ref + theta3_rate_ref·(t − t_ref) (rad, rad/s, s), resampled from ``plan`` at every
-        ``every``-th step after the first, where ``ticks`` rows receive the observation and the reference."""
+                t_ref: float, plan: Quintic | None = None, every: int = 0, ticks: Array | None = None,
+                wheels: WheelPlan | None = None, encoder_resolution: float = 0.0) -> bool:
+        """Advance n steps of dt (the ``Plant`` protocol): wheel rates (2,) rad/s held (or tracked along
+        ``wheels``), the arm reference θ3_r(t) = theta3_ref + theta3_rate_ref·(t − t_ref) (rad, rad/s, s),
+        resampled from ``plan`` at every ``every``-th step after the first, where ``ticks`` rows receive the
+        observation, the reference and the wheel rates."""
         w1, w2 = wheel_rate_cmd
+        track, gain, deadband = (_NO_WHEELS, 0.0, 0.0) if wheels is None else wheels
         return _advance(self._S, self._maps, int(n), float(w1), float(w2), float(theta3_ref), float(theta3_rate_ref),
                         float(t_ref), _NO_PLAN if plan is None else plan.coefficients, int(every),
-                        _NO_TICKS if ticks is None else ticks)
+                        _NO_TICKS if ticks is None else ticks, track, float(gain), float(deadband),
+                        float(encoder_resolution))
 
     def step(self, wheel_rate_cmd: ArrayLike, theta3_ref: float, theta3_rate_ref: float) -> None:
         """Advance one dt with θ3_r = ``theta3_ref`` held at this step (``advance`` of one step)."""

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ncsm.jit import kernel
-from ncsm.trajectory import Quintic
+from ncsm.trajectory import Quintic, WheelPlan
 
 if TYPE_CHECKING:
     from ncsm.plant.terrain import Terrain
@@ -35,7 +35,8 @@ TICK_T = 0  # s
 TICK_OBS = 1  # OBS_SIZE entries (OBS_* layout)
 TICK_REF = TICK_OBS + OBS_SIZE  # θ3_r (rad)
 TICK_RATE_REF = TICK_REF + 1  # θ̇3_r (rad/s)
-TICK_SIZE = TICK_RATE_REF + 1
+TICK_WHEEL_RATES = TICK_RATE_REF + 1  # 2 entries: the wheel-rate set points from this tick on, left, right (rad/s)
+TICK_SIZE = TICK_WHEEL_RATES + 2
 
 DIVERGED_M = 1e6  # m: a cart this far out (or a non-finite state) means the integration has blown up
 
@@ -44,6 +45,13 @@ DIVERGED_M = 1e6  # m: a cart this far out (or a non-finite state) means the int
 def sane(x: float, y: float, phi: float, theta3: float) -> bool:
     """Whether a plant state is finite and within DIVERGED_M of the origin (NaN fails every comparison)."""
     return abs(x) + abs(y) < DIVERGED_M and abs(phi) + abs(theta3) < DIVERGED_M
+
+
+@kernel
+def encoder_reading(angle: float, resolution: float) -> float:
+    """What a joint encoder of ``resolution`` (rad per count; 0: exact) reads for the true angle (rad): the
+    nearest whole count (ties to even)."""
+    return resolution * np.rint(angle / resolution) if resolution > 0.0 else angle
 
 
 @dataclass(frozen=True)
@@ -175,16 +183,19 @@ class Plant(Protocol):
         ...
 
     def advance(self, n: int, wheel_rate_cmd: ArrayLike, theta3_ref: float, theta3_rate_ref: float,
-                t_ref: float, plan: Quintic | None = None, every: int = 0, ticks: Array | None = None) -> bool:
+                t_ref: float, plan: Quintic | None = None, every: int = 0, ticks: Array | None = None,
+                wheels: WheelPlan | None = None, encoder_resolution: float = 0.0) -> bool:
         """Advance n steps of dt with held wheel-rate set points (2,) rad/s and the arm reference
         θ3_r(t) = theta3_ref + theta3_rate_ref·(t − t_ref) (rad, rad/s, s), sampled by the drives at servo
         instants.
 
         With ``every`` > 0, at every step k after the first with k % every == 0 (a control tick inside the
-        window) the reference is first re-anchored to ``plan`` at that instant (if given), and the next row
-        of ``ticks`` (if given; at least TICK_SIZE columns, TICK_* layout) receives the time, the observation
-        there and the reference (θ3_r, θ̇3_r). That is a controller holding its command (``ncsm.control.interface.Command``), run
-        without leaving the plant. Returns False once the state is no longer ``sane`` (the physics blew up).
+        window) the reference is first re-anchored to ``plan`` at that instant (if given), the wheel-rate set
+        points become ``wheels.rates`` of the wheel encoders' readings there (if given; ``encoder_reading``
+        at ``encoder_resolution``), and the next row of ``ticks`` (if given; TICK_SIZE columns, TICK_*
+        layout) receives the time, the observation there, the reference (θ3_r, θ̇3_r) and the wheel-rate set
+        points. That is a controller holding its command (``ncsm.control.interface.Command``), run without
+        leaving the plant. Returns False once the state is no longer ``sane`` (the physics blew up).
         """
         ...
 

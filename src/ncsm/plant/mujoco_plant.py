@@ -49,9 +49,11 @@ from ncsm.plant.interface import (
     TICK_RATE_REF,
     TICK_REF,
     TICK_T,
+    TICK_WHEEL_RATES,
     Array,
     EnergyLedger,
     WallContact,
+    encoder_reading,
     sane,
 )
 from ncsm.plant.mjcf import (
@@ -66,7 +68,7 @@ from ncsm.plant.mjcf import (
     camera_name,
 )
 from ncsm.scenario import Scenario
-from ncsm.trajectory import Quintic
+from ncsm.trajectory import Quintic, WheelPlan
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -177,7 +179,8 @@ class MujocoPlant:
                                self.voltages])
 
     def advance(self, n: int, wheel_rate_cmd: ArrayLike, theta3_ref: float, theta3_rate_ref: float,
-                t_ref: float, plan: Quintic | None = None, every: int = 0, ticks: Array | None = None) -> bool:
+                t_ref: float, plan: Quintic | None = None, every: int = 0, ticks: Array | None = None,
+                wheels: WheelPlan | None = None, encoder_resolution: float = 0.0) -> bool:
         """Advance n steps of dt as ``BuiltinPlant.advance`` (the ``Plant`` protocol); False once the state is
         no longer sane."""
         k0, row = self._step_count, 0
@@ -188,11 +191,15 @@ class MujocoPlant:
                 if plan is not None:
                     theta3_ref, theta3_rate_ref, _ = plan.evaluate(t)
                     t_ref = t
+                if wheels is not None:
+                    reading = np.array([encoder_reading(float(a), encoder_resolution) for a in self.wheel_angles])
+                    wheel_rate_cmd = wheels.rates(t, reading)
                 if ticks is not None and row < len(ticks):
                     ticks[row, TICK_T] = t
                     ticks[row, TICK_OBS:TICK_OBS + OBS_SIZE] = self.observe()
                     ticks[row, TICK_REF] = theta3_ref + theta3_rate_ref * (t - t_ref)
                     ticks[row, TICK_RATE_REF] = theta3_rate_ref
+                    ticks[row, TICK_WHEEL_RATES:TICK_WHEEL_RATES + 2] = wheel_rate_cmd
                     row += 1
             self.step(wheel_rate_cmd, theta3_ref + theta3_rate_ref * (self.t - t_ref), theta3_rate_ref)
         x, y, phi = self.pose

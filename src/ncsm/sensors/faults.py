@@ -28,6 +28,7 @@ from typing import Protocol
 
 import numpy as np
 
+from ncsm.plant.interface import encoder_reading
 from ncsm.scenario import Camera, Faults
 from ncsm.sensors.camera import CameraModel
 
@@ -54,13 +55,20 @@ def bumped_camera(camera: Camera, angle_deg: float) -> CameraModel:
     return replace(model, R_KC=model.R_KC @ R_x)
 
 
-def encoder_reading(angle: np.ndarray | float, counts: int) -> np.ndarray | float:
-    """What an encoder of ``counts`` per revolution reads for the true angle (rad): the nearest whole
-    count; the angle itself when counts is 0."""
+def encoder_resolution(counts: int) -> float:
+    """rad per count of an encoder of ``counts`` per revolution; 0 (exact) when counts is 0."""
+    return 2.0 * math.pi / counts if counts else 0.0
+
+
+def read_encoder(angle: np.ndarray | float, counts: int) -> np.ndarray | float:
+    """What an encoder of ``counts`` per revolution reads for the true angle(s) (rad): the nearest whole
+    count (``ncsm.plant.interface.encoder_reading``); the angle itself when counts is 0."""
     if counts == 0:
         return angle
-    q = 2.0 * math.pi / counts
-    return q * np.round(np.asarray(angle) / q) if isinstance(angle, np.ndarray) else q * round(angle / q)
+    q = encoder_resolution(counts)
+    if isinstance(angle, np.ndarray):
+        return np.array([encoder_reading(float(a), q) for a in angle.ravel()]).reshape(angle.shape)
+    return encoder_reading(float(angle), q)
 
 
 class SensorFaults:
@@ -118,4 +126,4 @@ class SensorFaults:
 
     def read(self, angle: np.ndarray | float) -> np.ndarray | float:
         """An encoder's reading of a true joint angle (rad)."""
-        return encoder_reading(angle, self.config.encoder_counts)
+        return read_encoder(angle, self.config.encoder_counts)

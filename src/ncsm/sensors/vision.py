@@ -226,11 +226,9 @@ class VisionSensor:
             cues_uv, target_uv = faults.corrupt(t, cues_uv, target_uv)
             wheels, theta3 = faults.read(wheels), faults.read(float(theta3))
             arrives = faults.delivery_step(step, self._latency_steps)
-        enc = Encoders(t=t, wheel_angles=wheels, theta3=float(theta3))
-        sample = VisualSample(
-            t_taken=t, t_delivered=t + (arrives - step) * self._dt, cues_uv=cues_uv, target_uv=target_uv, encoders=enc,
-            sees_target=sees(target_uv),
-        )
+        # Positional: a frame is made 30 times a simulated second (t_taken, t_delivered, cues, B, encoders, sees).
+        sample = VisualSample(t, t + (arrives - step) * self._dt, cues_uv, target_uv, Encoders(t, wheels, float(theta3)),
+                              sees(target_uv))
         self._queue.append((arrives, sample))
 
     def deliver(self, step: int) -> list[VisualSample]:
