@@ -39,6 +39,7 @@ from ncsm.control.gating import CueGate
 from ncsm.control.motion import EstimatedMotion, MotionModel
 from ncsm.control.refinement import SecantJacobian, SecantStep
 from ncsm.control.stopping import Evidence, StopRule, Verdict, standard_error
+from ncsm.jit import kernel
 from ncsm.scenario import Control
 from ncsm.sensors.vision import Encoders, VisualSample
 from ncsm.trajectory import Quintic, WheelPlan
@@ -58,6 +59,17 @@ COINCIDENCE_FACTOR = 5.0  # the end's tip-to-B image distance may be this many t
 BLIND_FRAMES = 3  # frames without B the approach bridges on odometry; beyond, the cart stands until B is back
 
 
+@kernel
+def _welford(mean: np.ndarray, m2: np.ndarray, x: np.ndarray, n: int) -> None:
+    """Welford's update of a running mean and sum of squared deviations (n_cam, 2), in place, by the n-th
+    frame x (a kernel: it runs at every frame of a look)."""
+    for c in range(x.shape[0]):
+        for i in range(x.shape[1]):
+            d = x[c, i] - mean[c, i]
+            mean[c, i] += d / n
+            m2[c, i] += d * (x[c, i] - mean[c, i])
+
+
 class FrameAverage:
     """Running mean and scatter of B's images over the frames of one look (Welford's update: O(1) a frame)."""
 
@@ -72,9 +84,7 @@ class FrameAverage:
         if self._mean is None:
             self._mean, self._m2 = b_uv.astype(float), np.zeros_like(b_uv, dtype=float)
             return
-        d = b_uv - self._mean
-        self._mean = self._mean + d / self.n
-        self._m2 = self._m2 + d * (b_uv - self._mean)
+        _welford(self._mean, self._m2, b_uv, self.n)
 
     @property
     def mean(self) -> np.ndarray:
