@@ -46,7 +46,10 @@ def test_mass_matrix_is_spd_and_its_form_is_the_lagrangian_kinetic_energy(pm, w1
     assert np.all(np.linalg.eigvalsh(M) > 0.0)
     w = np.array([w1, w2])
     T_direct = cart_kinetic_energy(w, p, m)  # ½ m v² + ½ (J + 2 I2) ω² + ½ (I1 + N² Jr) Σθ̇²
-    assert 0.5 * w @ M @ w == pytest.approx(float(T_direct), rel=1e-12, abs=1e-12)
+    # Rounding bound of the quadratic form: its terms cancel when the yaw inertia dwarfs the mass and θ̇1 ≈ θ̇2
+    # (hypothesis found a 5e-11 relative difference there, 16 600 J of terms summing to 0.019 J).
+    scale = 0.5 * np.abs(w) @ np.abs(M) @ np.abs(w)
+    assert 0.5 * w @ M @ w == pytest.approx(float(T_direct), rel=1e-12, abs=1e-14 * scale + 1e-12)
 
 
 def test_mass_matrix_eigenvectors_are_the_drive_and_turn_modes():

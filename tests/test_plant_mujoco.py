@@ -1,6 +1,6 @@
 """MujocoPlant: the model's masses, straight lines and turns against the built-in plant, the arm, slip, energy.
 
-Skipped only if MuJoCo cannot be imported (CI installs it: docs/mujoco.md §7).
+Skipped only if MuJoCo cannot be imported (CI installs it: docs/mujoco.md §8).
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ import pytest
 from ncsm.errors import ScenarioError
 from ncsm.geometry import cart_to_world
 from ncsm.kinematics import tip_point
+from ncsm.plant import make_plant
 from ncsm.plant.arm import STANDARD_GRAVITY
 from ncsm.plant.builtin import BuiltinPlant
 from ncsm.plant.interface import Plant
@@ -256,3 +257,59 @@ def test_the_wall_stops_a_tip_pushed_into_it_and_the_contact_is_recorded():
     contact = mj.wall_contact
     assert contact is not None and contact.force_N > 10.0 and 1.0 < contact.first_s < 2.0
     assert contact.depth_mm == pytest.approx(1e3 * depth[0], abs=0.05)
+
+
+# ---------------------------------------------------------------- uneven ground: MuJoCo's height field
+
+def _on_terrain(amplitude: float = 0.01, seed: int = 3) -> tuple[Scenario, MujocoPlant]:
+    sc = with_overrides(SC, plant={"engine": "mujoco", "terrain_amplitude_m": amplitude}, run={"seed": seed})
+    return sc, make_plant(sc, 1e-3, START, 0.0)
+
+
+def test_the_height_field_is_the_terrain_to_its_grid_interpolation():
+    """MuJoCo's ground under the cart's working area is the seeded terrain (within the linear interpolation
+    between samples 2.5 cm apart: ≈ A (k h)²/8 ≲ 0.1 mm on 1 cm over 1 m)."""
+    _, plant = _on_terrain()
+    model, data = plant._model, plant._data
+    mujoco.mj_forward(model, data)
+    ground, found = model.geom("ground").id, np.zeros(1, np.int32)
+    rng = np.random.default_rng(0)
+    errors = []
+    for _ in range(100):
+        x, y = START[0] + rng.uniform(-2.0, 2.0), START[1] + rng.uniform(-2.0, 2.0)
+        down = mujoco.mj_ray(model, data, np.array([x, y, 1.0]), np.array([0.0, 0.0, -1.0]), None, 1,
+                             model.body(CART).id, found)
+        assert found[0] == ground
+        errors.append(1.0 - down - plant.terrain.height(x, y))
+    assert np.abs(errors).max() < 2e-4  # m; measured 0.06 mm
+    assert np.std([plant.terrain.height(x, 0.0) for x in np.linspace(-8.0, 0.0, 400)]) > 3e-3  # it is uneven
+
+
+def test_on_uneven_ground_the_cart_starts_at_rest_on_its_wheels_and_drives_straight():
+    """Placed on the ground by ``resting_attitude``, the cart settles within half a second and then stands
+    (no creep down the slope); equal wheel rates then drive it along its heading (the skid stands clear of
+    the bumps). Before the resting attitude it sprang out of the ground and yawed 0.6 rad."""
+    _, plant = _on_terrain()
+    start = plant.pose
+    drive(plant, lambda t: (0.0, 0.0), 0.5)
+    settled = plant.pose
+    assert np.abs(settled - start).max() < 1e-2  # m, rad; measured 1.5 mm and 4.0 mrad (seeds 3–5: ≤ 4.7 mrad)
+    drive(plant, lambda t: (0.0, 0.0), 1.0)
+    assert np.abs(plant.pose - settled).max() < 1e-4  # measured 0.01 mrad
+    start = plant.pose
+    drive(plant, ramp(4.0, 0.5), 2.0)
+    heading = plant.pose[2]
+    assert abs(heading - start[2]) < 0.02  # rad; measured 1.5 mrad (the slopes steer a little)
+    along = (plant.pose[:2] - start[:2]) @ np.array([math.cos(start[2]), math.sin(start[2])])
+    assert along == pytest.approx(r * plant.wheel_angles.mean(), rel=0.02)
+
+
+def test_mujocos_body_frame_is_k_and_carries_the_tilt():
+    """``to_body`` maps MuJoCo's own tip into K exactly where ncsm's kinematics put it, on tilted ground,
+    while the level frame of the planar pose misses it by the tilt."""
+    _, plant = _on_terrain(0.02)
+    drive(plant, ramp(3.0, 0.5), 1.0, arm=swing_arm)
+    tip_K, up_K = plant.to_body(plant.tip, np.array([0.0, 0.0, 1.0]))
+    np.testing.assert_allclose(tip_K, tip_point(plant.theta3, A.pivot, A.length), atol=1e-9)
+    assert 1e-3 < math.hypot(up_K[0], up_K[1]) < 0.2  # the cart pitches or rolls by 0.06–11°
+    assert np.linalg.norm(plant.tip - cart_to_world(plant.pose, tip_K)) > 1e-3

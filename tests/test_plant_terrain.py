@@ -154,10 +154,10 @@ def test_terrain_tilts_what_the_cameras_see():
     plant = make_plant(sc, sc.run.dt, sc.start_pose, 0.5)
     assert abs(plant.attitude[1]) > 1e-3
     images = []
-    for terrain in (None, plant.terrain):
+    for body in (None, plant.to_body):
         imager = make_imager(replace(sc, vision=replace(sc.vision, noise_px=0.0, dropout=0.0)), plant,
                              np.random.default_rng(0))
-        sensor = VisionSensor(imager, sc.arm, sc.vision, sc.target, sc.run.dt, terrain=terrain)
+        sensor = VisionSensor(imager, sc.arm, sc.vision, sc.target, sc.run.dt, body=body)
         sensor.capture(0, plant.pose, plant.wheel_angles, 0.5)
         images.append(sensor.deliver(10**6)[0])
     assert np.linalg.norm(images[0].target_uv - images[1].target_uv, axis=1).min() > 2.0
@@ -194,7 +194,7 @@ def test_the_arm_changes_side_when_the_tilt_moves_b_across_the_pivot():
     assert labels.index("back off") < labels.index("swing") < labels.index("probe")
 
 
-def test_terrain_needs_the_builtin_plant_without_slip():
-    for extra, word in (('engine = "mujoco"', "MuJoCo"), ("slip_mu = 0.6", "slip")):
-        with pytest.raises(ScenarioError, match=f"plant.terrain_amplitude_m: .*{word}"):
-            parse_scenario(f"[plant]\nterrain_amplitude_m = 0.01\n{extra}\n")
+def test_terrain_is_not_combined_with_slip_but_with_either_plant():
+    with pytest.raises(ScenarioError, match=r"plant\.terrain_amplitude_m: .*slip"):
+        parse_scenario("[plant]\nterrain_amplitude_m = 0.01\nslip_mu = 0.6\n")
+    assert parse_scenario('[plant]\nterrain_amplitude_m = 0.01\nengine = "mujoco"\n').plant.engine == "mujoco"

@@ -5,7 +5,8 @@ other extent). The tip's depth behind it at a control tick is −n·(A − B) wh
 penetration is the largest over its ticks and its final state. A run that pushes the tip more than
 ``UNSAFE_DEPTH_MM`` into the surface ends ``unsafe`` whatever its controller said (the controller's own
 verdict stays in the message). The built-in plant does not stop the tip at the surface: the depth is what
-the commanded motion would have done to a rigid wall.
+the commanded motion would have done to a rigid wall. A plant that tracks its own tip (MuJoCo:
+``Plant.tip_depth_mm``, at every step with its true 3-D pose) gives the depth itself instead.
 """
 
 from __future__ import annotations

@@ -255,11 +255,12 @@ class PlantConfig:
     )
 
     terrain_amplitude_m: float = fld(
-        0.0, "m", "builtin: uneven ground, a smooth random height field drawn from the seed with the RMS height of "
-        "a sinusoid of this amplitude (docs/dynamics.md §2.6); 0: flat", (0.0, 0.2)
+        0.0, "m", "uneven ground, a smooth random height field drawn from the seed with the RMS height of a "
+        "sinusoid of this amplitude (docs/dynamics.md §2.6; MuJoCo: the same field as its height field, "
+        "docs/mujoco.md); 0: flat", (0.0, 0.2)
     )
     terrain_wavelength_m: float = fld(
-        1.0, "m", "builtin: the height field's wavelengths lie within an octave around this", (0.1, 100.0)
+        1.0, "m", "the height field's wavelengths lie within an octave around this", (0.1, 100.0)
     )
 
     @property
@@ -950,9 +951,6 @@ def _validate_cross(sc: Scenario) -> None:
     if sc.plant.slips and sc.plant.engine == "mujoco":
         which = "plant.slip_mu" if sc.plant.slip_mu > 0.0 else "plant.slip_burst_fraction"
         raise ScenarioError(f"{which}: the built-in plant's traction model; MuJoCo's wheels slip by plant.friction")
-    if sc.plant.terrain_amplitude_m > 0.0 and sc.plant.engine == "mujoco":
-        raise ScenarioError("plant.terrain_amplitude_m: uneven ground is the built-in plant's; the MuJoCo model's "
-                            "floor is flat")
     if sc.plant.terrain_amplitude_m > 0.0 and sc.plant.slips:
         raise ScenarioError("plant.terrain_amplitude_m: uneven ground with wheel slip (plant.slip_*) is not modelled "
                             "yet; use one or the other")

@@ -179,7 +179,7 @@ class Simulation:
         f = scenario.faults
         self.faults = SensorFaults(f, scenario.cameras, dt, fault_rng(scenario.run.seed)) if f.any else None
         self.vision = VisionSensor(self.imager, scenario.arm, scenario.vision, scenario.target, dt, self.faults,
-                                   self.plant.terrain)
+                                   None if self.plant.planar else self.plant.to_body)
         self._on_frame = on_frame
         self.n_steps = round(scenario.run.duration_s / dt)
         self._control_every = round(1.0 / (scenario.control.rate_hz * dt))
@@ -293,8 +293,10 @@ class Simulation:
         cols = {k: _frozen(v) for k, v in self._recorder.columns().items()}
         final = FinalState(pose=_frozen(plant.pose), wheel_angles=_frozen(plant.wheel_angles),
                            theta3=float(plant.theta3), tip=_frozen(plant.tip))
-        depth = penetration_mm(self.scenario, np.vstack([cols["pose"], final.pose]),
-                               np.append(cols["theta3"], final.theta3), plant.terrain)
+        depth = plant.tip_depth_mm
+        if depth is None:
+            depth = penetration_mm(self.scenario, np.vstack([cols["pose"], final.pose]),
+                                   np.append(cols["theta3"], final.theta3), plant.terrain)
         status, message = judge(status, message, depth)
         return SimResult(scenario=self.scenario, belief=belief, status=status, message=message, time_s=self.t,
                          phases=tuple(self.phases), samples=tuple(self.samples), final=final,

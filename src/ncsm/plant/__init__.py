@@ -19,7 +19,7 @@ def make_plant(scenario: Scenario, dt: float, pose0: ArrayLike, theta3_0: float)
     if scenario.plant.engine == "mujoco":
         from ncsm.plant.mujoco_plant import MujocoPlant  # MuJoCo (and its GL) only when asked for
 
-        return MujocoPlant(scenario, dt, pose0, theta3_0)
+        return MujocoPlant(scenario, dt, pose0, theta3_0, terrain=make_terrain(scenario))
     traction = None
     if scenario.plant.slips:  # the slip bursts' own stream of the run's seed (model, vision, faults come first)
         rng = np.random.default_rng(np.random.SeedSequence(scenario.run.seed).spawn(4)[3])

@@ -47,6 +47,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ncsm.geometry import world_to_cart_point
 from ncsm.jit import kernel
 from ncsm.kinematics import arc_step, tip_point
 from ncsm.plant.arm import (
@@ -674,6 +675,20 @@ class BuiltinPlant:
         return float(self._S[XA + ARM_ANGLE])
 
     wall_contact = None  # the wall is the safety check's plane (``ncsm.safety``): the tip passes through it
+    tip_depth_mm = None  # ``ncsm.safety`` finds it from the recorded poses and θ3 (exact for this plant's kinematics)
+
+    @property
+    def planar(self) -> bool:
+        """Whether K is the level frame of ``pose`` (flat ground): a world point's K coordinates follow from it."""
+        return self.terrain is None
+
+    def to_body(self, p_W: Array, d_W: Array) -> tuple[Array, Array]:
+        """A point p_W (3,) and a direction d_W (3,) of W in K now (tilted on uneven ground)."""
+        pose = self.pose
+        if self.terrain is not None:
+            return self.terrain.to_body(pose, p_W, d_W)
+        p, d = np.asarray(p_W, dtype=float), np.asarray(d_W, dtype=float)
+        return world_to_cart_point(*pose.tolist(), p), world_to_cart_point(0.0, 0.0, float(pose[2]), d)
 
     @property
     def attitude(self) -> tuple[float, float, float]:

@@ -178,6 +178,22 @@ class Plant(Protocol):
         None if it never touched or the plant's wall is only the safety check's plane (built-in)."""
         ...
 
+    @property
+    def tip_depth_mm(self) -> float | None:
+        """The deepest the true tip went behind the target's surface plane so far (mm, 0 if it never did), by the
+        plant's own kinematics at every step; None when ``ncsm.safety`` finds it from the recorded ticks."""
+        ...
+
+    @property
+    def planar(self) -> bool:
+        """Whether K is the level frame of ``pose`` (x, y, φ), so that a world point's K coordinates follow from
+        the pose alone; False when the cart pitches and rolls (uneven ground, MuJoCo's contacts)."""
+        ...
+
+    def to_body(self, p_W: Array, d_W: Array) -> tuple[Array, Array]:
+        """A point p_W (3,) and a direction d_W (3,) of W in K now, by the plant's true 3-D pose of the cart."""
+        ...
+
     def observe(self) -> Array:
         """(OBS_SIZE,) pose, wheel angles and rates, θ3 and its rate, voltages (layout OBS_*), a fresh array."""
         ...

@@ -38,11 +38,12 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ncsm.errors import ScenarioError
 from ncsm.geometry import target_frame
 from ncsm.plant.arm import STANDARD_GRAVITY
+from ncsm.plant.terrain import Terrain, height_grid
 from ncsm.scenario import Camera, Scenario
 
 Array = NDArray[np.float64]
@@ -62,6 +63,7 @@ CASTER_RADIUS = 0.03  # m, casters and skid
 CASTER_INSET = 0.08  # m from the rear edge of ``platform.outline`` to the casters' centres
 CASTER_LOAD_FRACTION = 0.1  # share of the weight on the casters: puts the centre of mass behind the axle
 SKID_CLEARANCE = 0.005  # m, gap under the front skid: it touches only when the cart pitches forward
+SKID_TERRAIN_CLEARANCE = 4.0  # the skid's extra gap on uneven ground, in units of terrain_amplitude_m
 CHASSIS_Z = (0.05, 0.20)  # m, bottom and top of the chassis box above the ground
 ARM_RADIUS = 0.004  # m, drawn radius of the arm rod
 TIP_CONTACT_RADIUS = 1e-4  # m, the arm's collision capsule about its axis, pivot to tip: it meets only the wall
@@ -74,6 +76,10 @@ WALL_HALF_SIZE = (2.5, 2.0, 0.05)  # m, half extents along t1 (horizontal), t2, 
 MARKER_CENTRE_FRACTION = 0.5  # radius of the marker's white centre / vision.target_radius
 MARKER_RELIEF = 5e-4  # m, each marker layer stands this far proud of the one below
 PIXEL_PITCH = 1e-6  # m, nominal sensor pixel (MuJoCo's intrinsics need a sensor size; only focal_px matters)
+HFIELD_POINTS_PER_WAVELENGTH = 40  # uneven ground: height-field samples per ``terrain_wavelength_m`` (2.5 cm at 1 m)
+HFIELD_MAX_POINTS = 801  # per side; a larger area gets a coarser grid
+HFIELD_MARGIN_M = 3.0  # m the height field extends beyond the start and B
+HFIELD_BASE_M = 0.1  # m of solid below the field's lowest point (MuJoCo's hfield base)
 CONTACT_TIME_CONSTANT = 0.002  # s, stiffness of the wheel, support and joint-limit constraints (MuJoCo solref)
 IMPRATIO = 10.0  # MuJoCo's friction-to-normal impedance ratio: > 1 makes friction harder (less creep)
 OFFSCREEN_SAMPLES = 4  # multisample anti-aliasing of the offscreen frames
@@ -150,8 +156,11 @@ def mass_layout(scenario: Scenario) -> MassLayout:
             f"already have about K ({others:.4g} kg·m²)"
         )
     y_c = half_w - CASTER_RADIUS
+    # On uneven ground the skid stands higher: the ground under it rises ≈ A (k d)²/2 above the wheels' (≈ 2 cm
+    # under a skid 0.3 m ahead on 1 cm over 1 m), and a skid that scrapes lifts the wheels off.
+    skid = SKID_CLEARANCE + SKID_TERRAIN_CLEARANCE * scenario.plant.terrain_amplitude_m
     supports = np.array([[x_c, y_c, CASTER_RADIUS], [x_c, -y_c, CASTER_RADIUS],
-                         [p.outline[1] - CASTER_RADIUS, 0.0, CASTER_RADIUS + SKID_CLEARANCE]])
+                         [p.outline[1] - CASTER_RADIUS, 0.0, CASTER_RADIUS + skid]])
     return MassLayout(wheel_mass=wheel_mass, body_mass=body_mass, body_com=body_com, body_inertia=body_inertia,
                       com=np.array([com_x, 0.0, com_z]), supports=supports)
 
@@ -287,8 +296,49 @@ def _cart(world: ET.Element, scenario: Scenario) -> None:
     _mast_and_cameras(cart, scenario)
 
 
-def build_mjcf(scenario: Scenario, timestep: float) -> str:
-    """The MJCF string of the scenario's true robot, ground, wall, target marker and cameras.
+@dataclass(frozen=True)
+class GroundGrid:
+    """Uneven ground sampled for MuJoCo's height field: the grid's centre (x, y) and half extents in W (m),
+    and the heights (nrow, ncol) in m, row 0 at +y (MuJoCo's order), column 0 at −x."""
+
+    centre: Array
+    half: Array
+    heights: Array
+
+
+def ground_grid(scenario: Scenario, terrain: Terrain, start_xy: Array) -> GroundGrid:
+    """The terrain over the box around the start (x, y) and B (``HFIELD_MARGIN_M`` beyond both), sampled every
+    wavelength / ``HFIELD_POINTS_PER_WAVELENGTH`` (at most ``HFIELD_MAX_POINTS`` a side): MuJoCo
+    interpolates it linearly between samples, so its contact height is the field's within ≈ A (k h)² / 8."""
+    corners = np.array([start_xy[:2], scenario.target.B[:2]], dtype=float)
+    lo, hi = corners.min(axis=0) - HFIELD_MARGIN_M, corners.max(axis=0) + HFIELD_MARGIN_M
+    spacing = scenario.plant.terrain_wavelength_m / HFIELD_POINTS_PER_WAVELENGTH
+    n = np.minimum(np.ceil((hi - lo) / spacing).astype(int) + 1, HFIELD_MAX_POINTS)
+    xs, ys = np.linspace(lo[0], hi[0], n[0]), np.linspace(hi[1], lo[1], n[1])  # rows from +y down
+    return GroundGrid(0.5 * (lo + hi), 0.5 * (hi - lo), height_grid(terrain.waves, xs, ys))
+
+
+def _ground(world: ET.Element, asset: ET.Element, scenario: Scenario, terrain: Terrain | None,
+            start_xy: Array) -> None:
+    """The ground: a plane, or on uneven ground a height field of the terrain (``ground_grid``) over a plane
+    at its base (beyond the field's edges the ground drops there: a cart never gets that far)."""
+    if terrain is None:
+        _add(world, "geom", name="ground", type="plane", size=[0, 0, 1], rgba=GROUND_RGBA)
+        return
+    grid = ground_grid(scenario, terrain, start_xy)
+    z0, z1 = float(grid.heights.min()), float(grid.heights.max())
+    rise = max(z1 - z0, 1e-9)
+    nrow, ncol = grid.heights.shape
+    _add(asset, "hfield", name="ground", nrow=nrow, ncol=ncol, size=[*grid.half, rise, HFIELD_BASE_M],
+         elevation=((grid.heights - z0) / rise).ravel())
+    _add(world, "geom", name="ground", type="hfield", hfield="ground", pos=[*grid.centre, z0], rgba=GROUND_RGBA)
+    _add(world, "geom", name="below", type="plane", size=[0, 0, 1], pos=[0, 0, z0 - HFIELD_BASE_M], rgba=GROUND_RGBA)
+
+
+def build_mjcf(scenario: Scenario, timestep: float, terrain: Terrain | None = None,
+               start_xy: ArrayLike | None = None) -> str:
+    """The MJCF string of the scenario's true robot, ground (flat, or ``terrain`` as a height field around
+    ``start_xy``, by default the scenario's start, and B), wall, target marker and cameras.
 
     ``timestep`` (s) is MuJoCo's integration step, at most half of
     ``CONTACT_TIME_CONSTANT`` (MuJoCo would otherwise soften the contacts).
@@ -317,7 +367,8 @@ def build_mjcf(scenario: Scenario, timestep: float) -> str:
     world = _add(root, "worldbody")
     _add(world, "light", name="sun", directional="true", castshadow="false", pos=[0, 0, 10], dir=[0.3, 0.2, -1],
          diffuse=[0.4] * 3, specular=[0] * 3)
-    _add(world, "geom", name="ground", type="plane", size=[0, 0, 1], rgba=GROUND_RGBA)
+    start = scenario.start_pose[:2] if start_xy is None else np.asarray(start_xy, dtype=float)
+    _ground(world, asset, scenario, terrain, start)
     _wall(world, scenario)
     _cart(world, scenario)
     actuators = _add(root, "actuator")

@@ -59,6 +59,7 @@ from ncsm.plant.interface import (
 from ncsm.plant.mjcf import (
     ARM_JOINT,
     CART,
+    CASTER_RADIUS,
     LINK_GROUP,
     MOTORS,
     TIP_CONTACT,
@@ -66,7 +67,9 @@ from ncsm.plant.mjcf import (
     WHEEL_JOINTS,
     build_mjcf,
     camera_name,
+    mass_layout,
 )
+from ncsm.plant.terrain import Terrain, body_rotation
 from ncsm.scenario import Scenario
 from ncsm.trajectory import Quintic, WheelPlan
 
@@ -96,6 +99,25 @@ def _ignore_warning(message: str) -> None:
     """A MuJoCo warning handler that does nothing (the counters in ``MjData.warning`` still count)."""
 
 
+def resting_attitude(scenario: Scenario, terrain: Terrain, x: float, y: float, phi: float) -> tuple[float, Array]:
+    """K's height z (m) and rotation R_WK (3, 3) for the model's cart at (x, y, φ) on ``terrain``: the wheels
+    and the midpoint of its two casters on the ground (``ncsm.plant.terrain.attitude`` with the model's
+    caster x), then lifted until none of its contact spheres (wheels, casters, skid) is below the ground,
+    so the start drops at most a fraction of a millimetre instead of springing out of the ground."""
+    lay, p = mass_layout(scenario), scenario.platform
+    supports = Terrain(terrain.waves, terrain.track, float(lay.supports[0, 0]))
+    z, pitch, roll = supports.attitude(np.array([x, y, phi]))
+    R = body_rotation(phi, pitch, roll)
+    b, r = 0.5 * p.track, p.wheel_radius
+    centres = np.vstack([[0.0, b, r], [0.0, -b, r], lay.supports])
+    radii = np.array([r, r, *[CASTER_RADIUS] * len(lay.supports)])
+    gaps = []
+    for c, radius in zip(centres, radii, strict=True):
+        w = np.array([x, y, z]) + R @ c
+        gaps.append(w[2] - radius - terrain.height(w[0], w[1]))
+    return z + max(0.0, -min(gaps)), R
+
+
 class MujocoPlant:
     """The scenario's true robot in MuJoCo, driven by the project's drives and DC-motor model.
 
@@ -110,7 +132,8 @@ class MujocoPlant:
     scenario, ValueError for a bad dt, substep or θ3_0.
     """
 
-    def __init__(self, scenario: Scenario, dt: float, pose0: ArrayLike, theta3_0: float, substep: float = SUBSTEP) -> None:
+    def __init__(self, scenario: Scenario, dt: float, pose0: ArrayLike, theta3_0: float, substep: float = SUBSTEP,
+                 terrain: Terrain | None = None) -> None:
         motors, arm = scenario.motors, scenario.arm
         ratio = 1.0 / (motors.servo_rate_hz * dt)
         if not dt > 0.0 or round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9:
@@ -127,7 +150,8 @@ class MujocoPlant:
         self._servo_period = 1.0 / motors.servo_rate_hz
         self._substeps = math.ceil(dt / substep - 1e-9)
         self._h = h = self._dt / self._substeps
-        self._xml = build_mjcf(scenario, h)
+        self.terrain = terrain
+        self._xml = build_mjcf(scenario, h, terrain, np.asarray(pose0, dtype=float)[:2])
         self._model = model = mj.MjModel.from_xml_string(self._xml)
         self._data = data = mj.MjData(model)
 
@@ -146,6 +170,12 @@ class MujocoPlant:
         self._qpos_cart = data.qpos[cart_q:cart_q + 7]  # cart body origin in W, quaternion (w, x, y, z) of R_WK
         x, y, phi = np.array(pose0, dtype=float).reshape(3)
         self._qpos_cart[:] = [x, y, 0.0, math.cos(0.5 * phi), 0.0, 0.0, math.sin(0.5 * phi)]
+        if terrain is not None:
+            z, R = resting_attitude(scenario, terrain, x, y, phi)
+            quaternion = np.empty(4)
+            mj.mju_mat2Quat(quaternion, R.ravel())
+            self._qpos_cart[2], self._qpos_cart[3:] = z, quaternion
+        self._cart_body = int(model.body(CART).id)
         self._qpos[self._jq[2]] = theta3_0
         self._phi = float(phi)  # heading, unwrapped every step
         self._potential0 = self._energies()[0]
@@ -170,6 +200,10 @@ class MujocoPlant:
         self._touch = int(model.sensor(TIP_CONTACT).adr[0])  # the arm's touch sensor in data.sensordata
         self._force6 = np.zeros(6)
         self._wall: WallContact | None = None  # the arm's contact with the wall so far (``wall_contact``)
+        # The deepest the tip went behind the target's surface (m), from MuJoCo's pose of the link at each step.
+        self._link = int(model.body(ARM_JOINT).id)
+        self._surface = (scenario.target.B.tolist(), scenario.target.frame[0].tolist())  # B and the outward normal
+        self._deepest = -math.inf
 
     # ------------------------------------------------------------ stepping
 
@@ -255,6 +289,12 @@ class MujocoPlant:
         raw = math.atan2(2.0 * (q[3] * q[6] + q[4] * q[5]), 1.0 - 2.0 * (q[5] * q[5] + q[6] * q[6]))
         self._phi += (raw - self._phi + math.pi) % (2.0 * math.pi) - math.pi
         self._step_count += 1
+        # The tip at this step's start (where mj_step evaluated the kinematics), in plain floats: every step.
+        xp, xm = data.xpos[self._link].tolist(), data.xmat[self._link].tolist()
+        (B, n), L = self._surface, self._scenario.arm.length
+        depth = -sum((xp[i] + L * xm[3 * i] - B[i]) * n[i] for i in range(3))
+        if depth > self._deepest:
+            self._deepest = depth
 
     def _note_wall_contacts(self) -> None:
         """Fold the arm's contacts of the last MuJoCo step (its capsule against the wall: nothing else meets it)
@@ -273,6 +313,13 @@ class MujocoPlant:
         t = self._step_count * self._dt
         self._wall = WallContact(force, 1e3 * depth, t) if w is None else WallContact(
             max(w.force_N, force), max(w.depth_mm, 1e3 * depth), w.first_s)
+
+    @property
+    def tip_depth_mm(self) -> float:
+        """The deepest the tip went behind the target's surface plane so far, mm (0 if it never did), by MuJoCo's
+        kinematics at every step: its true pitch and roll included (``ncsm.safety`` would need them from a
+        planar record)."""
+        return max(0.0, 1e3 * self._deepest) if math.isfinite(self._deepest) else 0.0
 
     @property
     def wall_contact(self) -> WallContact | None:
@@ -371,7 +418,15 @@ class MujocoPlant:
         return np.array([self._qpos_cart[0] + 2.0 * r * (qx * qz + w * qy), self._qpos_cart[1] + 2.0 * r * (qy * qz - w * qx),
                          self._phi])
 
-    terrain = None  # MuJoCo's floor is flat (``[plant] terrain_*`` is the built-in plant's)
+    planar = False  # K is MuJoCo's cart body, which pitches and rolls: ``to_body`` reads its 3-D pose
+
+    def to_body(self, p_W: Array, d_W: Array) -> tuple[Array, Array]:
+        """A point p_W (3,) and a direction d_W (3,) of W in K now, by MuJoCo's pose of the cart body (its frame is
+        K): includes the pitch, roll and sinkage that ``pose`` cannot carry."""
+        mj = _mujoco()
+        mj.mj_kinematics(self._model, self._data)
+        R = self._data.xmat[self._cart_body].reshape(3, 3)  # R_WK
+        return R.T @ (np.asarray(p_W, dtype=float) - self._data.xpos[self._cart_body]), R.T @ np.asarray(d_W, dtype=float)
 
     @property
     def tip(self) -> Array:

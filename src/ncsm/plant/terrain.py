@@ -46,6 +46,16 @@ def height(waves: Array, x: float, y: float) -> tuple[float, float, float]:
 
 
 @kernel
+def height_grid(waves: Array, xs: Array, ys: Array) -> Array:
+    """h (len(ys), len(xs)) in m at the points (xs[j], ys[i]) of a grid (MuJoCo's height field is sampled from it)."""
+    out = np.empty((ys.shape[0], xs.shape[0]))
+    for i in range(ys.shape[0]):
+        for j in range(xs.shape[0]):
+            out[i, j] = height(waves, xs[j], ys[i])[0]
+    return out
+
+
+@kernel
 def ground_load(waves: Array, track: float, x: float, y: float, phi: float) -> tuple[float, float, float]:
     """The height z_g (m) the cart's weight stands at, the mean of the ground under the wheels' feet at
     (x, y) ± (b/2)(−sin φ, cos φ), and its derivatives along the heading (∂z_g/∂s, 1) and in yaw (∂z_g/∂φ,

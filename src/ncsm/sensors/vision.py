@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -23,7 +24,6 @@ import numpy as np
 from ncsm.geometry import world_to_cart_point
 from ncsm.jit import kernel
 from ncsm.kinematics import link_points
-from ncsm.plant.terrain import Terrain
 from ncsm.scenario import Arm, Camera, Target, Vision
 from ncsm.sensors.camera import CameraModel, camera_table, project_points
 from ncsm.sensors.faults import SensorFaults
@@ -180,14 +180,18 @@ def _scene(pose: np.ndarray, theta3: float, pivot: np.ndarray, cues_L: np.ndarra
     return out
 
 
+BodyFrame = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+"""A world point and direction (3,) in K now, by the plant's true 3-D pose (``Plant.to_body``)."""
+
+
 class VisionSensor:
     """Frame timing, latency queue and encoder pairing around an ``Imager``. Owned by the simulation."""
 
     def __init__(self, imager: Imager, arm: Arm, vision: Vision, target: Target, dt: float,
-                 faults: SensorFaults | None = None, terrain: Terrain | None = None) -> None:
+                 faults: SensorFaults | None = None, body: BodyFrame | None = None) -> None:
         self._imager = imager
         self._faults = faults
-        self._terrain = terrain  # uneven ground tilts K, the cameras and the arm with it: B moves in K
+        self._body = body  # where K pitches and rolls (uneven ground, MuJoCo), the cameras and arm do with it
         self._pivot = np.array(arm.pivot, dtype=float)
         self._cues_L = np.array(arm.cues, dtype=float)
         self._target_W = target.B
@@ -217,8 +221,8 @@ class VisionSensor:
             if faults.drops_frame():
                 return
         scene = _scene(pose, float(theta3), self._pivot, self._cues_L, self._target_W, self._normal_W)
-        if self._terrain is not None:
-            scene[-2], scene[-1] = self._terrain.to_body(pose, self._target_W, self._normal_W)
+        if self._body is not None:
+            scene[-2], scene[-1] = self._body(self._target_W, self._normal_W)
         cues_uv, target_uv = self._imager.measure(scene[:-2], scene[-2], scene[-1])
         wheels = np.array(wheel_angles, dtype=float)  # a copy
         arrives = step + self._latency_steps
