@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from ncsm.experiments.spec import load_spec, trial_scenarios
 from ncsm.plant import make_plant, make_terrain
 from ncsm.plant.arm import STANDARD_GRAVITY
-from ncsm.plant.builtin import BuiltinPlant
+from ncsm.plant.builtin import BuiltinPlant, Traction
 from ncsm.plant.terrain import Terrain, height
 from ncsm.record import result_record
 from ncsm.scenario import Arm, Motors, Platform, Scenario, ScenarioError, parse_scenario
@@ -194,7 +194,46 @@ def test_the_arm_changes_side_when_the_tilt_moves_b_across_the_pivot():
     assert labels.index("back off") < labels.index("swing") < labels.index("probe")
 
 
-def test_terrain_is_not_combined_with_slip_but_with_either_plant():
-    with pytest.raises(ScenarioError, match=r"plant\.terrain_amplitude_m: .*slip"):
-        parse_scenario("[plant]\nterrain_amplitude_m = 0.01\nslip_mu = 0.6\n")
+def test_terrain_combines_with_slip_and_with_either_plant():
+    assert parse_scenario("[plant]\nterrain_amplitude_m = 0.01\nslip_mu = 0.6\n").plant.slips
     assert parse_scenario('[plant]\nterrain_amplitude_m = 0.01\nengine = "mujoco"\n').plant.engine == "mujoco"
+    with pytest.raises(ScenarioError, match=r"plant\.slip_mu: .*MuJoCo"):  # MuJoCo's wheels slip by its friction
+        parse_scenario('[plant]\nterrain_amplitude_m = 0.01\nslip_mu = 0.6\nengine = "mujoco"\n')
+    with pytest.raises(ScenarioError, match=r"plant\.slip_burst_fraction: soft ground on uneven ground"):
+        parse_scenario("[plant]\nterrain_amplitude_m = 0.01\nslip_burst_fraction = 0.2\n")
+
+
+def test_traction_without_a_limit_on_uneven_ground_is_the_rolling_plant():
+    """Traction-limited wheels that never reach the limit (μ = ∞) ride the bumps as the rolling plant does:
+    the slopes' kick on the cart, projected onto the gripping wheels' constraints, is the rolling plant's
+    M⁻¹Q (measured: poses equal to 4e-14 m over a 4 s curve), and the ledger closes the same way."""
+    field = Terrain(FIELD.waves * np.array([1, 1, 1, 3.0]), P.track, P.caster_x)
+    rolling = BuiltinPlant(P, M, A, 1e-3, (0.0, 0.0, 0.0), 0.0, terrain=field)
+    gripping = BuiltinPlant(P, M, A, 1e-3, (0.0, 0.0, 0.0), 0.0, traction=Traction(mu=math.inf), terrain=field)
+    for plant in (rolling, gripping):
+        plant.advance(4000, np.array([9.0, 12.0]), 0.0, 0.0, 0.0)
+    np.testing.assert_allclose(gripping.pose, rolling.pose, atol=1e-11)
+    np.testing.assert_allclose(gripping.wheel_angles, rolling.wheel_angles, atol=1e-11)
+    e = gripping.energy
+    assert abs(e.balance_error) < 1e-5 * e.electrical_work and abs(e.potential) > 0.03 * e.electrical_work
+
+
+def test_held_on_a_slope_the_cart_slides_once_friction_cannot_hold_it():
+    """Wheels held at rest on a 5 % downhill: the slope pulls m g sin α along the ground, friction holds up to
+    μ m g. At μ = 0.055 the cart stands; at μ = 0.03 both wheels slide and the cart accelerates at
+    g (sin α − μ), cos α of it horizontally (measured 0.2 % above: the friction's normal force is m g, not
+    m g cos α)."""
+    down = Terrain(_ramp(0.05).waves * np.array([1, 1, 1, -1.0]), P.track, P.caster_x)
+    alpha = math.atan(0.05)
+    for mu, slides in ((0.055, False), (0.03, True)):
+        plant = BuiltinPlant(P, M, A, 1e-3, (0.0, 0.0, 0.0), 0.0, traction=Traction(mu=mu), terrain=down)
+        x = []
+        for _ in range(3):
+            plant.advance(1000, np.zeros(2), 0.0, 0.0, 0.0)
+            x.append(plant.pose[0])
+        assert bool(plant.sliding.all()) is slides and np.abs(plant.wheel_rates).max() < 1e-9
+        if not slides:
+            assert abs(x[2] - x[1]) < 1e-6  # m in a second: it stands (measured 0.04 µm, the PI loop settling)
+            continue
+        accel = (x[2] - 2 * x[1] + x[0]) / 1.0**2  # second difference over 1 s steps: constant acceleration
+        assert accel == pytest.approx(STANDARD_GRAVITY * (math.sin(alpha) - mu) * math.cos(alpha), rel=0.01)

@@ -951,9 +951,10 @@ def _validate_cross(sc: Scenario) -> None:
     if sc.plant.slips and sc.plant.engine == "mujoco":
         which = "plant.slip_mu" if sc.plant.slip_mu > 0.0 else "plant.slip_burst_fraction"
         raise ScenarioError(f"{which}: the built-in plant's traction model; MuJoCo's wheels slip by plant.friction")
-    if sc.plant.terrain_amplitude_m > 0.0 and sc.plant.slips:
-        raise ScenarioError("plant.terrain_amplitude_m: uneven ground with wheel slip (plant.slip_*) is not modelled "
-                            "yet; use one or the other")
+    if sc.plant.terrain_amplitude_m > 0.0 and sc.plant.slip_burst_fraction > 0.0:
+        raise ScenarioError("plant.slip_burst_fraction: soft ground on uneven ground is not supported: its creep has no "
+                            "static friction, so a standing cart creeps down the slopes (1 cm/s on 5 %), which the "
+                            "controller does not notice (docs/dynamics.md §2.6); slip_mu alone combines with terrain")
     clearance = start_clearance_m(sc)
     if clearance <= 0.0:
         where = "start.pose" if sc.start.pose is not None else "start.distance"

@@ -388,20 +388,75 @@ def _regrip(S: Array, m: Array, i: int, limit: float) -> bool:
 
 
 @kernel
+def _traction_slope_kick(S: Array, m: Array, limit: float) -> None:
+    """Half a step's pull of the slopes (S[GROUND:], the rolling plant's generalised forces Q_i on the wheel
+    angles) on traction-limited wheels: the force along the ground F_v = (Q1 + Q2)/r and the yaw torque
+    F_ω = (Q2 − Q1) b/(2r) kick the cart's (v, ω); the wheels that grip firm ground then hold the cart to them
+    by a contact impulse (the kick projected onto their rolling constraints in the mass metric: the rolling
+    plant's M⁻¹Q dt/2 when both grip). A wheel whose impulse would exceed ``limit`` (μN dt/2: what friction
+    transmits in half a step) slides, with μN against the slip, and the others are projected again."""
+    h = 0.5 * m[DT]
+    r, b = m[WHEEL_RADIUS], m[TRACK]
+    inv = m[INV_MASS:INV_MASS + 4]
+    q1, q2 = S[GROUND], S[GROUND + 1]
+    S[XS + 4] += h * inv[2] * (q1 + q2) / r
+    S[XS + 5] += h * inv[3] * (q2 - q1) * b / (2.0 * r)
+    fmax = m[MU] * m[LOAD]
+    for _ in range(2):
+        rows = np.zeros((2, 4))
+        wheel = np.zeros(2, dtype=np.int64)
+        k = 0
+        for w in range(2):
+            if S[SLIDING + w] == 0.0 and S[SOFT + w] == 0.0:
+                side = 1.0 if w == 0 else -1.0
+                rows[k, w], rows[k, 2], rows[k, 3] = r, -1.0, side * 0.5 * b
+                wheel[k] = w
+                k += 1
+        if k == 0:
+            return
+        q = S[XS + 2:XS + 6].copy()
+        G = np.zeros((k, k))
+        e = np.zeros(k)
+        for a in range(k):
+            for j in range(4):
+                e[a] += rows[a, j] * q[j]
+            for c in range(k):
+                for j in range(4):
+                    G[a, c] += rows[a, j] * inv[j] * rows[c, j]
+        impulse = np.linalg.solve(G, e)
+        slides = False
+        for a in range(k):
+            if abs(impulse[a]) > limit:  # friction cannot hold it: it slides, against its slip
+                i = wheel[a]
+                S[SLIDING + i], S[XS + 8 + i] = 1.0, math.copysign(fmax, _slip(S, m, i))
+                slides = True
+        if not slides:
+            for j in range(4):
+                for a in range(k):
+                    q[j] -= inv[j] * rows[a, j] * impulse[a]
+            S[XS + 2:XS + 6] = q
+            return
+
+
+@kernel
 def _traction_step(S: Array, m: Array, t: float) -> None:
     """One step of traction-limited wheels (``Traction``; docs/dynamics.md §2.5). On firm ground a wheel rolls,
     and slides when rolling through the step would need more than μN on average; a sliding wheel feels μN
     against its slip and grips again once friction has brought the slip to zero (within what friction can
     transmit in a step). On soft ground (a slip burst) it creeps, F = c_g σ, against the ground's drag, and
     slides while c_g |σ| would exceed μN. Each mode's step is exact (its own exponential map); the mode is
-    chosen at the step's start."""
+    chosen at the step's start. On uneven ground the slopes pull as half kicks around the step
+    (``_traction_slope_kick``) and the planar position moves by the horizontal share of the ground's travel."""
     X, n = XS, TRACTION_SIZE
     r, b = m[WHEEL_RADIUS], m[TRACK]
     fmax = m[MU] * m[LOAD]
     limit = fmax * m[DT]
+    terrain = m[TERRAIN] > 0.0
     for j in range(4):  # currents and wheel rates; then the held voltages
         S[X + j] = S[XW + j]
     S[X + 6], S[X + 7] = S[XW + 4], S[XW + 5]
+    if terrain:
+        _traction_slope_kick(S, m, 0.5 * limit)
     for i in range(2):
         soft = 1.0 if _in_burst(S, m, i, t) else 0.0
         sigma = _slip(S, m, i)
@@ -439,13 +494,20 @@ def _traction_step(S: Array, m: Array, t: float) -> None:
     # contact's held F (∫σ = r Δθ_i − the hub's travel).
     S[SLIP] += _quadratic(m, base + TR_W + 2 * n * n, S, X, n)
     S[SLIP] += S[X + 8] * (r * d1 - ds + 0.5 * b * dphi) + S[X + 9] * (r * d2 - ds - 0.5 * b * dphi)
-    # Pose: the arc of the ground's increments (as wheel angles that would have rolled them).
-    S[POSE], S[POSE + 1], S[POSE + 2] = arc_step(S[POSE], S[POSE + 1], S[POSE + 2], (ds - 0.5 * b * dphi) / r,
-                                                 (ds + 0.5 * b * dphi) / r, r, b)
+    # Pose: the arc of the ground's increments (as wheel angles that would have rolled them), its chord
+    # shrunk to the horizontal share on uneven ground.
+    x, y = S[POSE], S[POSE + 1]
+    x1, y1, S[POSE + 2] = arc_step(x, y, S[POSE + 2], (ds - 0.5 * b * dphi) / r, (ds + 0.5 * b * dphi) / r, r, b)
+    if terrain:
+        x1, y1 = x + S[GROUND + 2] * (x1 - x), y + S[GROUND + 2] * (y1 - y)
+    S[POSE], S[POSE + 1] = x1, y1
     _transition_n(m, base + TR_PHI, S, X, n)
     for i in range(2):  # on firm ground, friction has brought the slip through zero
         if S[SLIDING + i] != 0.0 and S[SOFT + i] == 0.0 and S[X + 8 + i] * _slip(S, m, i) <= 0.0:
             _regrip(S, m, i, limit)
+    if terrain:
+        _ground(S, m)
+        _traction_slope_kick(S, m, 0.5 * limit)
     for j in range(4):
         S[XW + j] = S[X + j]
 
@@ -596,8 +658,6 @@ class BuiltinPlant:
             self._maps[LOAD] = 0.5 * platform.mass * STANDARD_GRAVITY
             self._maps[BURSTS], self._maps[N_BURSTS] = MAPS_SIZE + N_MODES * TR_MODE, bursts.size // 4
         if terrain is not None:
-            if traction is not None:
-                raise ValueError("uneven ground with traction-limited wheels is not modelled")
             self._maps = np.concatenate([self._maps, terrain.waves.ravel()])
             self._maps[TERRAIN] = 1.0
             self._maps[WAVES], self._maps[N_WAVES] = self._maps.size - terrain.waves.size, len(terrain.waves)
