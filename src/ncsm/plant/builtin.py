@@ -348,21 +348,24 @@ def _mode_base(S: Array) -> int:
 
 
 @kernel
-def _regrip(S: Array, m: Array, i: int, limit: float) -> bool:
-    """Sliding wheel i grips firm ground again if friction can do it: the impulse at the contacts that
-    brings every firm gripping wheel and i to σ = 0 (a plastic impact) must stay within ``limit`` (N·s,
-    μN·dt: what friction transmits in a step) at each. Applies it, books the kinetic energy it removes
-    as slip loss and returns True; else changes nothing."""
+def _contact_impulse(S: Array, m: Array, also: int) -> tuple[Array, Array, Array]:
+    """The rolling constraints σ = 0 (rows (k, 4) on q̇ = (θ̇1, θ̇2, v, ω)) of the wheels that grip firm ground and
+    of wheel ``also`` (−1: none), those wheels (k,), and the plastic impulse (k,) N·s at their contacts that
+    brings them all to σ = 0 from the state now (the constraints projected in the mass metric)."""
     r, b = m[WHEEL_RADIUS], m[TRACK]
     inv = m[INV_MASS:INV_MASS + 4]
     rows = np.zeros((2, 4))
+    wheel = np.zeros(2, dtype=np.int64)
     k = 0
     for w in range(2):
-        if w == i or (S[SLIDING + w] == 0.0 and S[SOFT + w] == 0.0):
+        if w == also or (S[SLIDING + w] == 0.0 and S[SOFT + w] == 0.0):
             side = 1.0 if w == 0 else -1.0
             rows[k, w], rows[k, 2], rows[k, 3] = r, -1.0, side * 0.5 * b
+            wheel[k] = w
             k += 1
-    q = S[XS + 2:XS + 6].copy()
+    if k == 0:
+        return rows[:0], wheel[:0], np.zeros(0)
+    q = S[XS + 2:XS + 6]
     G = np.zeros((k, k))
     e = np.zeros(k)
     for a in range(k):
@@ -371,17 +374,35 @@ def _regrip(S: Array, m: Array, i: int, limit: float) -> bool:
         for c in range(k):
             for j in range(4):
                 G[a, c] += rows[a, j] * inv[j] * rows[c, j]
-    impulse = np.linalg.solve(G, e)
-    for a in range(k):
-        if abs(impulse[a]) > limit:
-            return False
+    return rows[:k], wheel[:k], np.linalg.solve(G, e)
+
+
+@kernel
+def _push(S: Array, m: Array, rows: Array, impulse: Array) -> tuple[float, float]:
+    """Apply contact impulses (``_contact_impulse``) to q̇ = (θ̇1, θ̇2, v, ω); the kinetic energy (J) before and after."""
+    inv = m[INV_MASS:INV_MASS + 4]
     before, after = 0.0, 0.0
     for j in range(4):
-        before += 0.5 * q[j] * q[j] / inv[j]
-        for a in range(k):
-            q[j] -= inv[j] * rows[a, j] * impulse[a]
-        after += 0.5 * q[j] * q[j] / inv[j]
-    S[XS + 2:XS + 6] = q
+        q = S[XS + 2 + j]
+        before += 0.5 * q * q / inv[j]
+        for a in range(rows.shape[0]):
+            q -= inv[j] * rows[a, j] * impulse[a]
+        S[XS + 2 + j] = q
+        after += 0.5 * q * q / inv[j]
+    return before, after
+
+
+@kernel
+def _regrip(S: Array, m: Array, i: int, limit: float) -> bool:
+    """Sliding wheel i grips firm ground again if friction can do it: the impulse at the contacts that
+    brings every firm gripping wheel and i to σ = 0 (a plastic impact) must stay within ``limit`` (N·s,
+    μN·dt: what friction transmits in a step) at each. Applies it, books the kinetic energy it removes
+    as slip loss and returns True; else changes nothing."""
+    rows, _, impulse = _contact_impulse(S, m, i)
+    for a in range(impulse.shape[0]):
+        if abs(impulse[a]) > limit:
+            return False
+    before, after = _push(S, m, rows, impulse)
     S[SLIP] += before - after
     S[SLIDING + i], S[XS + 8 + i] = 0.0, 0.0
     return True
@@ -403,38 +424,15 @@ def _traction_slope_kick(S: Array, m: Array, limit: float) -> None:
     S[XS + 5] += h * inv[3] * (q2 - q1) * b / (2.0 * r)
     fmax = m[MU] * m[LOAD]
     for _ in range(2):
-        rows = np.zeros((2, 4))
-        wheel = np.zeros(2, dtype=np.int64)
-        k = 0
-        for w in range(2):
-            if S[SLIDING + w] == 0.0 and S[SOFT + w] == 0.0:
-                side = 1.0 if w == 0 else -1.0
-                rows[k, w], rows[k, 2], rows[k, 3] = r, -1.0, side * 0.5 * b
-                wheel[k] = w
-                k += 1
-        if k == 0:
-            return
-        q = S[XS + 2:XS + 6].copy()
-        G = np.zeros((k, k))
-        e = np.zeros(k)
-        for a in range(k):
-            for j in range(4):
-                e[a] += rows[a, j] * q[j]
-            for c in range(k):
-                for j in range(4):
-                    G[a, c] += rows[a, j] * inv[j] * rows[c, j]
-        impulse = np.linalg.solve(G, e)
+        rows, wheel, impulse = _contact_impulse(S, m, -1)
         slides = False
-        for a in range(k):
+        for a in range(impulse.shape[0]):
             if abs(impulse[a]) > limit:  # friction cannot hold it: it slides, against its slip
                 i = wheel[a]
                 S[SLIDING + i], S[XS + 8 + i] = 1.0, math.copysign(fmax, _slip(S, m, i))
                 slides = True
         if not slides:
-            for j in range(4):
-                for a in range(k):
-                    q[j] -= inv[j] * rows[a, j] * impulse[a]
-            S[XS + 2:XS + 6] = q
+            _push(S, m, rows, impulse)
             return
 
 
