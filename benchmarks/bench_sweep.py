@@ -1,17 +1,19 @@
 """Sweep throughput: maneuvers per second per core for each strategy, HEAD against a baseline commit; 1 → K workers.
 
-Run: ``.venv/bin/python benchmarks/bench_sweep.py [--baseline 87b16e9] [--cpu-trials 3] [--trials 100]
-[--workers 1 2] [--set control.base=arc]`` (prints the figures quoted in docs/sweep.md).
+Run: ``.venv/bin/python benchmarks/bench_sweep.py [--baseline 87b16e9] [--cpu-trials 3] [--chunks 1]
+[--trials 100] [--workers 1 2] [--set control.base=arc]`` (prints the figures quoted in docs/sweep.md).
 
 Per core: trials 0 … n−1 of the sweep (``--cpu-trials``, base seed 0) of each strategy, run one after
-another in one fresh process (``trial_cpu.py``), each timed by the process's CPU time
+another in fresh processes (``trial_cpu.py``), each timed by the process's CPU time
 (``time.process_time``): other load on the machine then slows it only through the caches and cores they
-share. The process first runs trial 0 of each strategy untimed: for HEAD that loads every compiled
+share. A process first runs trial 0 of each strategy untimed: for HEAD that loads every compiled
 kernel from the on-disk cache (or compiles them, the first time), which a sweep pays once per worker;
 for the baseline it is the same warm-up. The rate is n / Σ CPU time. ``--baseline COMMIT`` runs the same
 trials with that commit's code: a detached ``git worktree`` of it in a temporary directory (removed at
 the end), in a process of the same Python with ``PYTHONPATH`` on its ``src``. HEAD is the working tree
-of this checkout, run the same way.
+of this checkout, run the same way. ``--chunks K`` splits the trials into K runs per checkout, taken in
+turn (HEAD, baseline, HEAD, …): this machine's speed drifts by up to 2× within minutes, and alternating
+gives both the same share of it, so their ratio holds even when the absolute rates do not.
 
 Scaling: the sweep (``--trials``, the template with ``--set``) with 1 and with K local worker processes,
 each a fresh sweep into a temporary directory timed end to end (wall time, worker start-up and kernel
@@ -30,6 +32,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -46,10 +50,11 @@ ROOT = Path(__file__).resolve().parents[1]
 # ---------------------------------------------------------------- per core: CPU time of trials in one process
 
 
-def measure_checkout(src: Path, scenario: str, trials: int) -> dict[str, Any]:
-    """``trial_cpu.trial_cpu_times`` in a fresh process of this Python importing ncsm from ``src``."""
+def measure_checkout(src: Path, scenario: str, trials: int, first: int = 0) -> dict[str, Any]:
+    """``trial_cpu.trial_cpu_times`` of trials first … first+trials−1 in a fresh process of this Python
+    importing ncsm from ``src``."""
     env = {**os.environ, "PYTHONPATH": str(src)}
-    cmd = [sys.executable, str(Path(__file__).with_name("trial_cpu.py")), scenario, str(trials)]
+    cmd = [sys.executable, str(Path(__file__).with_name("trial_cpu.py")), scenario, str(trials), str(first)]
     out = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True)
     if out.returncode != 0:
         sys.exit(f"bench_sweep: the measurement with {src} failed:\n{out.stderr.strip()}")
@@ -67,17 +72,35 @@ def git(*args: str) -> str:
     return out.stdout.strip()
 
 
-def measure_commit(commit: str, scenario: str, trials: int) -> tuple[str, dict[str, Any]]:
-    """(short hash, ``measure_checkout``) of ``commit``'s code, from a temporary detached worktree of it."""
+@contextmanager
+def worktree(commit: str) -> Iterator[tuple[str, Path]]:
+    """(short hash, checkout) of a temporary detached worktree of ``commit``, removed afterwards."""
     full = git("rev-parse", "--verify", f"{commit}^{{commit}}")
     short = git("rev-parse", "--short", full)
     with tempfile.TemporaryDirectory(prefix="bench-sweep-") as tmp:
         tree = Path(tmp) / short
         git("worktree", "add", "--detach", "--quiet", str(tree), full)
         try:
-            return short, measure_checkout(tree / "src", scenario, trials)
+            yield short, tree
         finally:
             git("worktree", "remove", "--force", str(tree))
+
+
+def measure_in_turn(checkouts: dict[str, Path], scenario: str, trials: int, chunks: int) -> dict[str, dict[str, Any]]:
+    """``measure_checkout`` of trials 0 … trials−1 for each checkout (name → ``src``), in ``chunks`` runs per
+    checkout taken in turn; CPU times and engagements concatenated, the first run's warm-up kept."""
+    size = -(-trials // chunks)
+    results: dict[str, dict[str, Any]] = {}
+    for first in range(0, trials, size):
+        for name, src in checkouts.items():
+            r = measure_checkout(src, scenario, min(size, trials - first), first)
+            if name not in results:
+                results[name] = r
+                continue
+            for key in ("cpu_s", "engaged"):
+                for base, values in r[key].items():
+                    results[name][key][base] += values
+    return results
 
 
 def print_rates(results: dict[str, dict[str, Any]], scenario: str, trials: int) -> None:
@@ -95,7 +118,7 @@ def print_rates(results: dict[str, dict[str, Any]], scenario: str, trials: int) 
         print(f"  {base:17}{cells}{ratios}")
     for n, r in results.items():
         engaged = ", ".join(f"{base} {sum(e)}/{trials}" for base, e in r["engaged"].items())
-        print(f"  {n}: warm-up (trial 0 of each strategy, untimed) {r['warm_s']:.1f} s wall; engaged: {engaged}")
+        print(f"  {n}: first run's warm-up (trial 0 of each strategy, untimed) {r['warm_s']:.1f} s wall; engaged: {engaged}")
     print("  (HEAD's warm-up loads its compiled kernels from the on-disk cache, or compiles them when it is cold)")
 
 
@@ -151,14 +174,21 @@ def main() -> None:
     parser.add_argument("--cpu-trials", type=int, default=3,
                         help="trials per strategy for the per-core rates (default 3; 0 skips them)")
     parser.add_argument("--baseline", metavar="COMMIT", help="also measure the per-core rates of this commit")
+    parser.add_argument("--chunks", type=int, default=1,
+                        help="runs per checkout for the per-core rates, taken in turn with the baseline (default 1)")
     parser.add_argument("--trials", type=int, default=100, help="trials of the scaling sweeps (default 100; 0 skips)")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--set", dest="overrides", action="append", default=[], help="TABLE.KEY=VALUE for scaling")
     args = parser.parse_args()
+    if args.chunks < 1:
+        parser.error(f"--chunks: must be at least 1, got {args.chunks}")
     if args.cpu_trials > 0:
-        results = {"HEAD": measure_checkout(ROOT / "src", args.scenario, args.cpu_trials)}
-        if args.baseline:
-            short, results[short] = measure_commit(args.baseline, args.scenario, args.cpu_trials)
+        with ExitStack() as stack:
+            checkouts = {"HEAD": ROOT / "src"}
+            if args.baseline:
+                short, tree = stack.enter_context(worktree(args.baseline))
+                checkouts[short] = tree / "src"
+            results = measure_in_turn(checkouts, args.scenario, args.cpu_trials, args.chunks)
         print_rates(results, args.scenario, args.cpu_trials)
     if args.trials > 0:
         scaling(load_spec(args.scenario, args.trials, None, args.overrides), args.workers)

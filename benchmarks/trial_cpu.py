@@ -1,11 +1,12 @@
 """CPU time of sweep trials in this process, printed as one JSON line: what ``bench_sweep.py`` runs against
 each checkout it compares (HEAD, a baseline commit) with ``PYTHONPATH`` on that checkout's ``src``.
 
-Run: ``python benchmarks/trial_cpu.py SCENARIO TRIALS`` (the sweep file, the trials per strategy).
+Run: ``python benchmarks/trial_cpu.py SCENARIO TRIALS [FIRST]`` (the sweep file, the trials per strategy,
+the first trial's index: 0 by default).
 
 It imports only what every version of ncsm since the sweep runner has: ``load_spec``, ``trial_scenarios``,
 ``run_trial``, ``ScenarioError``; a strategy the version does not know (csm before it existed) is left out.
-Trials 0 … TRIALS−1 of the sweep (base seed 0) of each strategy run one after another,
+Trials FIRST … FIRST+TRIALS−1 of the sweep (base seed 0) of each strategy run one after another,
 each timed by ``time.process_time``, after an untimed trial 0 of each strategy (the warm-up: it loads
 compiled kernels, or compiles them on a cold cache, where the version has any).
 """
@@ -26,13 +27,14 @@ STRATEGIES = ("arc", "servo-trace", "servo-horizontal", "csm")
 BASE_SEED = 0
 
 
-def trial_cpu_times(scenario: str, trials: int) -> dict[str, Any]:
-    """CPU time (s) of trials 0 … trials−1 of each strategy in this process, after an untimed trial 0 of each,
-    and whether each engaged; with the warm-up's wall time (s) and the file the ncsm measured came from."""
+def trial_cpu_times(scenario: str, trials: int, first: int = 0) -> dict[str, Any]:
+    """CPU time (s) of trials first … first+trials−1 of each strategy in this process, after an untimed trial 0
+    of each, and whether each engaged; with the warm-up's wall time (s) and the file the ncsm measured came
+    from."""
     specs = {}
     for base in STRATEGIES:
         try:
-            specs[base] = load_spec(scenario, trials, BASE_SEED, [f"control.base={base}"])
+            specs[base] = load_spec(scenario, first + trials, BASE_SEED, [f"control.base={base}"])
         except ScenarioError:  # a strategy this version does not have
             continue
     start = time.perf_counter()
@@ -43,7 +45,7 @@ def trial_cpu_times(scenario: str, trials: int) -> dict[str, Any]:
     engaged: dict[str, list[bool]] = {}
     for base, spec in specs.items():
         cpu[base], engaged[base] = [], []
-        for _, sc in trial_scenarios(spec, range(trials)):
+        for _, sc in trial_scenarios(spec, range(first, first + trials)):
             t0 = time.process_time()
             record = run_trial(sc)
             cpu[base].append(time.process_time() - t0)
@@ -52,4 +54,4 @@ def trial_cpu_times(scenario: str, trials: int) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    print(json.dumps(trial_cpu_times(sys.argv[1], int(sys.argv[2]))))
+    print(json.dumps(trial_cpu_times(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]) if len(sys.argv) > 3 else 0)))
