@@ -627,11 +627,10 @@ class Move:
     needs_target = True
 
     def __init__(self, plans: tuple[Quintic, Quintic], then: Callable[[float], Phase], label: str = "step") -> None:
-        self.plans = plans
         self.then = then
         self.label = label
-        self.coefficients = np.stack([p.coefficients for p in plans])
-        self.end = plans[0].t0 + plans[0].T
+        self.coefficients = np.stack([p.coefficients for p in plans])  # (2, 8), ``tracked_rates``
+        self.end = plans[0].t0 + plans[0].T  # s: both plans share their start and duration
 
     @classmethod
     def start(cls, ctx: Context, t: float, enc: Encoders, d_theta: np.ndarray, then: Callable[[float], Phase],

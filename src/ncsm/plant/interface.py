@@ -54,6 +54,12 @@ def encoder_reading(angle: float, resolution: float) -> float:
     return resolution * np.rint(angle / resolution) if resolution > 0.0 else angle
 
 
+def encoder_readings(angles: ArrayLike, resolution: float) -> Array:
+    """``encoder_reading`` of each joint angle (rad) of an array, same shape."""
+    a = np.asarray(angles, dtype=float)
+    return np.array([encoder_reading(float(x), resolution) for x in a.ravel()]).reshape(a.shape)
+
+
 @dataclass(frozen=True)
 class EnergyLedger:
     """Energy bookkeeping since the start (J), a frozen snapshot.

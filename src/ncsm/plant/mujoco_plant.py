@@ -53,7 +53,7 @@ from ncsm.plant.interface import (
     Array,
     EnergyLedger,
     WallContact,
-    encoder_reading,
+    encoder_readings,
     sane,
 )
 from ncsm.plant.mjcf import (
@@ -202,7 +202,8 @@ class MujocoPlant:
         self._wall: WallContact | None = None  # the arm's contact with the wall so far (``wall_contact``)
         # The deepest the tip went behind the target's surface (m), from MuJoCo's pose of the link at each step.
         self._link = int(model.body(ARM_JOINT).id)
-        self._surface = (scenario.target.B.tolist(), scenario.target.frame[0].tolist())  # B and the outward normal
+        # B, the outward normal and the arm's length, as plain floats for the per-step check.
+        self._surface = (scenario.target.B.tolist(), scenario.target.frame[0].tolist(), float(arm.length))
         self._deepest = -math.inf
 
     # ------------------------------------------------------------ stepping
@@ -226,8 +227,7 @@ class MujocoPlant:
                     theta3_ref, theta3_rate_ref, _ = plan.evaluate(t)
                     t_ref = t
                 if wheels is not None:
-                    reading = np.array([encoder_reading(float(a), encoder_resolution) for a in self.wheel_angles])
-                    wheel_rate_cmd = wheels.rates(t, reading)
+                    wheel_rate_cmd = wheels.rates(t, encoder_readings(self.wheel_angles, encoder_resolution))
                 if ticks is not None and row < len(ticks):
                     ticks[row, TICK_T] = t
                     ticks[row, TICK_OBS:TICK_OBS + OBS_SIZE] = self.observe()
@@ -291,7 +291,7 @@ class MujocoPlant:
         self._step_count += 1
         # The tip at this step's start (where mj_step evaluated the kinematics), in plain floats: every step.
         xp, xm = data.xpos[self._link].tolist(), data.xmat[self._link].tolist()
-        (B, n), L = self._surface, self._scenario.arm.length
+        B, n, L = self._surface
         depth = -sum((xp[i] + L * xm[3 * i] - B[i]) * n[i] for i in range(3))
         if depth > self._deepest:
             self._deepest = depth

@@ -28,7 +28,7 @@ from typing import Protocol
 
 import numpy as np
 
-from ncsm.plant.interface import encoder_reading
+from ncsm.plant.interface import encoder_reading, encoder_readings
 from ncsm.scenario import Camera, Faults
 from ncsm.sensors.camera import CameraModel
 
@@ -66,9 +66,7 @@ def read_encoder(angle: np.ndarray | float, counts: int) -> np.ndarray | float:
     if counts == 0:
         return angle
     q = encoder_resolution(counts)
-    if isinstance(angle, np.ndarray):
-        return np.array([encoder_reading(float(a), q) for a in angle.ravel()]).reshape(angle.shape)
-    return encoder_reading(float(angle), q)
+    return encoder_readings(angle, q) if isinstance(angle, np.ndarray) else encoder_reading(float(angle), q)
 
 
 class SensorFaults:
