@@ -188,6 +188,12 @@ class Vision:
     pixel_noise: float = fld(
         2.0, "grey levels", "rendered mode: standard deviation of the sensor noise (8-bit)", (0.0, 255.0)
     )
+    scene: Literal["uniform", "realistic"] = fld(
+        "uniform",
+        "",
+        "rendered mode: 'uniform' grey behind the features, or 'realistic': textured floor and wall with edges, "
+        "distractors, seeded light, vignetting, drifting exposure (docs/vision.md)",
+    )
 
 
 @dataclass(frozen=True)

@@ -96,13 +96,14 @@ def make_imager(scenario: Scenario, plant: Plant, rng: np.random.Generator) -> I
     frames come from the plant's own cameras when it has them (MuJoCo), else from ncsm's renderer."""
     if scenario.vision.mode == "ideal":
         return IdealImager(scenario.cameras, scenario.vision, rng)
-    from ncsm.vision import RenderedImager  # OpenCV only when asked for
+    from ncsm.vision import RenderedImager, build_scene  # OpenCV only when asked for
 
     render = getattr(plant, "render_grey", None)
     # The arm's rod is left out of MuJoCo's frames, as ncsm's renderer draws only cues and marker: the
     # default cue below the rod is partly hidden by it from the mast cameras (docs/mujoco.md).
     source = None if render is None else (lambda k: render(k, link=False))
-    return RenderedImager(scenario.cameras, scenario.vision, rng, frame_source=source)
+    scene = None if scenario.vision.scene == "uniform" else build_scene(float(scenario.target.B[2]), scenario.run.seed)
+    return RenderedImager(scenario.cameras, scenario.vision, rng, frame_source=source, scene=scene)
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:

@@ -17,7 +17,8 @@ from ncsm.vision.detect import (
     sphere_half_angle_from_size,
 )
 from ncsm.vision.imager import Frame, RenderedImager
-from ncsm.vision.render import RING_INNER_RATIO, SUPERSAMPLE, Exposure, VisionError, render_frame, render_optical
+from ncsm.vision.render import RING_INNER_RATIO, SUPERSAMPLE, Exposure, VisionError, expose, render_frame, render_optical
+from ncsm.vision.scene import Scene, SceneRenderer, build_scene, scene_rng
 
 __all__ = [
     "DEFAULT_CONFIG",
@@ -29,14 +30,19 @@ __all__ = [
     "Exposure",
     "Frame",
     "RenderedImager",
+    "Scene",
+    "SceneRenderer",
     "VisionError",
     "as_grey",
+    "build_scene",
     "correct_sphere_offsets",
     "detect",
     "draw_detections",
     "estimate_noise",
+    "expose",
     "render_frame",
     "render_optical",
+    "scene_rng",
     "sphere_half_angle",
     "sphere_half_angle_from_size",
 ]

@@ -57,7 +57,7 @@ centres given the silhouette half-angle (``sphere_half_angle`` from a distance,
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -70,6 +70,9 @@ from ncsm.vision.render import Box, VisionError, boxes_overlap, merge_boxes
 Array = NDArray[np.float64]
 
 COARSE = 4  # block size of the coarse image on which candidates are located
+LINE_FILL = 0.3  # a coarse component filling less of its bounding box is a line or an edge, not a blob
+SMOOTH_PX = 5  # box smoothing before the full-resolution background's extrema
+MAD_SIGMA = 1.4826  # σ of a normal distribution per median absolute deviation
 
 
 @dataclass(frozen=True)
@@ -79,12 +82,19 @@ class DetectorConfig:
     threshold_sigma: float = 5.0  # candidate threshold in units of the estimated noise σ
     min_contrast: float = 12.0  # grey levels: floor of the candidate threshold
     weight_fraction: float = 0.5  # centroid weights: contrast minus this × the candidate threshold
-    background_px: int = 31  # side of the box-mean background on the coarse image that locates candidate regions
+    max_feature_radius_px: float = 14.0  # largest image radius of a cue or the marker: the background's scale
+    min_fill: float = 0.6  # cues: least area above half peak / area of the ellipse of the weighted second moments
+    max_fill: float = 1.6  # cues: largest such ratio (a uniform disc: ≈ 1; a ring, a cross or an L: far off)
+    min_target_radius_px: float = 1.0  # target: smallest equivalent radius of the dark annulus
+    texture_sigma: float = 3.0  # threshold ≥ this × the local texture's robust σ (contrast against the surround)
     margin_px: int = 3  # refinement window margin beyond a component's bounding box
     min_area_px: int = 4  # smallest component kept
     max_aspect: float = 1.4  # cues: largest ratio of the principal axes (a sphere image: ≤ 1/cos θ ≈ 1.3 at the corners)
-    max_target_aspect: float = 4.0  # target: a circle seen obliquely is an elongated ellipse
-    target_centre_ratio: float = 0.5  # target centre must be brighter than −ratio × its darkness
+    max_target_aspect: float = 2.0  # target: a circle seen obliquely is an ellipse (2: 60° off the wall's normal)
+    target_fill: tuple[float, float] = (0.6, 1.5)  # target: least and largest fill (the marker: 0.7–1.1 at 2–6 m)
+    target_centre_ratio: float = 0.75  # target centre must be brighter than −ratio × its darkness (a dark disc: −1)
+    target_dot_ratio: tuple[float, float] = (0.35, 0.9)  # dot radius / annulus radius (marker: 0.58), when resolved:
+    resolved_target_px: float = 5.0  # annulus radius from which the dot's proportion is tested
     gate_px: float = 10.0  # cue gate around a prediction
     target_gate_px: float = 40.0  # target gate around a prediction
     tip_direction_uv: tuple[float, float] = (0.0, -1.0)  # rough image direction from the first cue to the last
@@ -107,6 +117,7 @@ class Blob:
     peak: float  # largest 3×3-mean contrast in the blob's polarity (≥ 0)
     radius_px: float  # equivalent radius of the area above half the peak
     aspect: float  # ratio of the principal axes of the weighted second moments (≥ 1)
+    fill: float  # area above half the peak / π · 4√(λ1 λ2) of the weighted second moments (uniform disc ≈ 1)
     centre_contrast: float  # signed I − background at the centroid (3×3 mean)
     box: Box  # component bounding box [x0, x1) × [y0, y1)
     truncated: bool  # touches the frame or search-region edge
@@ -150,7 +161,9 @@ def detect(
     cue is not looked for); None: the cues are associated by their chain geometry.
     cue_gates_px (n_cues,) overrides ``config.gate_px`` per cue (a tracker widens
     the gate of a cue it has not seen for a while). predicted_target_uv (2,) px
-    gates the target. Raises VisionError on a bad frame or shape.
+    gates the target. With both predictions only windows around them are
+    searched (each gate plus the largest feature radius); otherwise the whole
+    frame. Raises VisionError on a bad frame or shape.
     """
     grey = as_grey(image)
     pred_cues = _prediction(predicted_cues_uv, (n_cues, 2), "predicted_cues_uv", allow_nan=True)
@@ -160,12 +173,13 @@ def detect(
         raise VisionError(f"cue_gates_px must have shape ({n_cues},), got {gates.shape}")
     sigma = estimate_noise(grey)
     threshold = max(config.threshold_sigma * sigma, config.min_contrast)
-    regions, background = _regions(grey, threshold, config)
-    blobs = tuple(b for region in regions for b in _find_blobs(grey, background, region, threshold, config))
+    if pred_cues is not None and pred_target is not None:  # tracking: only the gates need looking at
+        regions = _windows(grey.shape, pred_cues, gates, pred_target, config)
+    else:
+        regions = _regions(grey, threshold, config)
+    blobs = tuple(b for region in regions for b in _find_blobs(grey, region, threshold, config))
     target_blob, dots = _choose_target(blobs, pred_target, config)
-    candidates = [
-        i for i, b in enumerate(blobs) if b.polarity > 0 and not b.truncated and b.aspect <= config.max_aspect and i not in dots
-    ]
+    candidates = [i for i, b in enumerate(blobs) if i not in dots and _is_cue(b, config)]
     if pred_cues is not None:
         cue_blobs = _assign(blobs, candidates, pred_cues, gates, config.gate_px)
     else:
@@ -200,7 +214,7 @@ def estimate_noise(grey: NDArray[np.uint8]) -> float:
     """Sensor noise σ (grey levels): MAD of horizontal differences over every 32nd row, / √2."""
     rows = grey[::32].astype(np.float32)
     d = (rows[:, 1:] - rows[:, :-1]).ravel()
-    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
+    return float(MAD_SIGMA * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
 
 
 def sphere_half_angle(radius_m: ArrayLike, distance_m: ArrayLike) -> Array:
@@ -257,65 +271,134 @@ def _prediction(p: ArrayLike | None, shape: tuple[int, ...], name: str, allow_na
     return a
 
 
-def _regions(grey: NDArray[np.uint8], threshold: float, config: DetectorConfig) -> tuple[list[Box], NDArray[np.float32]]:
-    """Disjoint boxes around everything that differs from its local background, and that background (coarse, padded).
+def _structuring(diameter: int) -> NDArray[np.uint8]:
+    return cv2.getStructuringElement(cv2.MORPH_RECT, (diameter, diameter))
 
-    Found on a COARSE× smaller image: block means of COARSE × COARSE pixels keep
-    a blob's contrast (for blobs of a few px and more) and cut the noise by
-    COARSE. The background is a box mean of ``background_px`` that skips the
-    pixels it finds to be features and their neighbours (normalised convolution,
-    twice); the coarse threshold is half the fine one.
+
+def _background(image: NDArray[np.float32], diameter: int, smooth: int = 1) -> NDArray[np.float32]:
+    """Everything but the features: closing of the opening, by a square of side ``diameter`` px (separable: fast),
+    of ``image`` box-smoothed over ``smooth`` px (so the noise hardly biases the extrema).
+
+    The opening removes bright blobs narrower than the square, the closing dark
+    ones (and a marker's bright centre with its ring); edges, lines wider than
+    the square and slow shading pass, so a feature's contrast is against its
+    immediate surround and a feature touching an edge stands apart from it.
+    """
+    se = _structuring(diameter)
+    smoothed = cv2.blur(image, (smooth, smooth), borderType=cv2.BORDER_REPLICATE) if smooth > 1 else image
+    opened = cv2.morphologyEx(smoothed, cv2.MORPH_OPEN, se, borderType=cv2.BORDER_REPLICATE)
+    return cv2.morphologyEx(opened, cv2.MORPH_CLOSE, se, borderType=cv2.BORDER_REPLICATE)
+
+
+def _feature_diameter(config: DetectorConfig, scale: float = 1.0) -> int:
+    """Odd disc diameter (px at 1/scale) just wider than the largest feature image."""
+    return int(2.0 * config.max_feature_radius_px / scale + 3.0) | 1
+
+
+def _regions(grey: NDArray[np.uint8], threshold: float, config: DetectorConfig) -> list[Box]:
+    """Disjoint boxes around the feature-sized things that differ from their surround.
+
+    Found on COARSE× smaller images (block means for bright blobs: they keep a
+    blob's contrast and cut the noise by COARSE; block minima for dark ones, so
+    a small marker's bright centre does not cancel its ring) against their morphological background
+    (``_background``) at half the fine threshold; a component larger than
+    twice the background's square, or filling less than LINE_FILL of its
+    bounding box, is an edge, a stripe or a line, not a feature. The
+    threshold is at least ``texture_sigma`` × the robust σ of the contrast
+    around each pixel (median of its magnitude over twice the disc), so a
+    texture's grain does not count as features.
     """
     H, W = grey.shape
     h, w = H // COARSE, W // COARSE
-    coarse = cv2.resize(grey[: h * COARSE, : w * COARSE], (w, h), interpolation=cv2.INTER_AREA).astype(np.float32)
-    k = max(config.background_px // COARSE, 1) | 1
-    background = cv2.blur(coarse, (k, k), borderType=cv2.BORDER_REFLECT)
-    for _ in range(2):  # features (and a cell around them) out of the mean, twice: a cluster raises the first mean
-        feature = cv2.dilate((np.abs(coarse - background) > 0.5 * threshold).astype(np.uint8), np.ones((3, 3), np.uint8))
-        keep = (feature == 0).astype(np.float32)
-        support = cv2.blur(keep, (k, k), borderType=cv2.BORDER_REFLECT)
-        mean = cv2.blur(coarse * keep, (k, k), borderType=cv2.BORDER_REFLECT) / np.maximum(support, 1e-6)
-        background = np.where(support > 0.0, mean, background)
-    mask = (np.abs(coarse - background) > 0.5 * threshold).astype(np.uint8)
+    top = grey[: h * COARSE, : w * COARSE]
+    means = cv2.resize(top, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32)
+    minima = cv2.erode(top, np.ones((COARSE, COARSE), np.uint8), anchor=(0, 0))[::COARSE, ::COARSE].astype(np.float32)
+    k = _feature_diameter(config, COARSE)
+    mask = _standing_out(means, k, 1, threshold, config) | _standing_out(minima, k, -1, threshold, config)
     n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     pad = 2 * config.margin_px + COARSE
     boxes = [
         (max(COARSE * x - pad, 0), max(COARSE * y - pad, 0), min(COARSE * (x + bw) + pad, W), min(COARSE * (y + bh) + pad, H))
-        for x, y, bw, bh, _ in (tuple(int(v) for v in st) for st in stats[1:n])
+        for x, y, bw, bh, area in (tuple(int(v) for v in st) for st in stats[1:n])
+        if max(bw, bh) <= 2 * k and (max(bw, bh) <= 2 or area >= LINE_FILL * bw * bh)
     ]
-    return merge_boxes(boxes), np.pad(background, 1, mode="edge")
+    return _union_boxes(boxes, W, H)
 
 
-def _local_background(padded: NDArray[np.float32], region: Box) -> NDArray[np.float32]:
-    """The coarse background (padded by one cell) interpolated bilinearly onto the pixels of ``region``."""
+def _union_boxes(boxes: list[Box], W: int, H: int) -> list[Box]:
+    """Disjoint boxes covering ``boxes``: bounding boxes of the connected unions, until none overlap (fast for many)."""
+    while len(boxes) > 1:
+        mask = np.zeros((H, W), np.uint8)
+        for x0, y0, x1, y1 in boxes:
+            mask[y0:y1, x0:x1] = 1
+        n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=4)
+        merged = [(int(x), int(y), int(x + w), int(y + h)) for x, y, w, h, _ in stats[1:n]]
+        if len(merged) == len(boxes):
+            return merged
+        boxes = merged
+    return boxes
+
+
+def _windows(shape: tuple[int, ...], cues: Array, gates: Array, target: Array, config: DetectorConfig) -> list[Box]:
+    """Disjoint boxes around each finite prediction: its gate plus the largest feature radius and the margin."""
+    H, W = shape
+    boxes = []
+    for (u, v), gate in [*zip(cues, gates, strict=True), (target, config.target_gate_px)]:
+        if np.isfinite(u) and np.isfinite(v):
+            half = gate + config.max_feature_radius_px + config.margin_px
+            x0, y0 = max(int(np.floor(u - half)), 0), max(int(np.floor(v - half)), 0)
+            x1, y1 = min(int(np.ceil(u + half)) + 1, W), min(int(np.ceil(v + half)) + 1, H)
+            if x0 < x1 and y0 < y1:
+                boxes.append((x0, y0, x1, y1))
+    return merge_boxes(boxes)
+
+
+def _standing_out(coarse: NDArray[np.float32], k: int, polarity: int, threshold: float, config: DetectorConfig) -> NDArray[np.uint8]:
+    """Coarse pixels of ``polarity`` contrast above ½ threshold and above ``texture_sigma`` × the local texture's σ."""
+    contrast = polarity * (coarse - _background(coarse, k))
+    window = min(2 * k + 1, 255)
+    level = cv2.medianBlur(np.clip(contrast + 128.5, 0.0, 255.0).astype(np.uint8), window).astype(np.float32) - 128.0
+    contrast -= level  # against the local median of the contrast: the background's noise bias out
+    texture = cv2.medianBlur(np.clip(np.abs(contrast) + 0.5, 0.0, 255.0).astype(np.uint8), window).astype(np.float32)
+    return (contrast > np.maximum(0.5 * threshold, config.texture_sigma * MAD_SIGMA * texture)).astype(np.uint8)
+
+
+def _find_blobs(grey: NDArray[np.uint8], region: Box, threshold: float, config: DetectorConfig) -> list[Blob]:
+    """Refined bright and dark components of ``grey`` inside ``region``, against its morphological background.
+
+    The background is computed on the region grown by the disc's diameter (so it
+    sees each feature's surround) and subtracted; everything after works on
+    that difference, with the threshold raised to ``texture_sigma`` × the robust σ
+    of the difference over that window when the surround is textured.
+    """
     x0, y0, x1, y1 = region
-    px0, py0 = x0 // COARSE, y0 // COARSE  # padded cell index i covers pixels [(i − 1)·COARSE, i·COARSE)
-    px1, py1 = min(x1 // COARSE + 3, padded.shape[1]), min(y1 // COARSE + 3, padded.shape[0])
-    block = padded[py0:py1, px0:px1]
-    fine = cv2.resize(block, (block.shape[1] * COARSE, block.shape[0] * COARSE), interpolation=cv2.INTER_LINEAR)
-    ox, oy = x0 - (px0 - 1) * COARSE, y0 - (py0 - 1) * COARSE
-    return fine[oy : oy + y1 - y0, ox : ox + x1 - x0]
-
-
-def _find_blobs(
-    grey: NDArray[np.uint8], background: NDArray[np.float32], region: Box, threshold: float, config: DetectorConfig
-) -> list[Blob]:
-    """Refined bright and dark components of ``grey`` inside ``region``, against the coarse local ``background``."""
-    x0, y0, x1, y1 = region
-    sub = grey[y0:y1, x0:x1].astype(np.float32)
-    diff = sub - _local_background(background, region)
+    H, W = grey.shape
+    k = _feature_diameter(config)
+    gx0, gy0, gx1, gy1 = max(x0 - k, 0), max(y0 - k, 0), min(x1 + k, W), min(y1 + k, H)
+    grown = grey[gy0:gy1, gx0:gx1].astype(np.float32)
+    contrast = grown - _background(grown, k, SMOOTH_PX)
+    contrast -= float(np.median(contrast))  # the background's residual bias (its extrema of noise)
+    threshold = max(threshold, config.texture_sigma * MAD_SIGMA * float(np.median(np.abs(contrast))))
+    diff = contrast[y0 - gy0 : y1 - gy0, x0 - gx0 : x1 - gx0]
     blobs = []
     for polarity in (1, -1):
         n, labels, stats, _ = cv2.connectedComponentsWithStats((polarity * diff > threshold).astype(np.uint8), connectivity=8)
+        h, w = labels.shape
+        m = config.margin_px + 1
         for i in range(1, n):
-            if stats[i, 4] < config.min_area_px:
+            bx, by, bw, bh, area = (int(v) for v in stats[i])
+            if area < config.min_area_px:
                 continue
-            parts = _split(sub, labels, i, config) if polarity > 0 else None
-            for lab, j, level in parts or [(labels, i, config.weight_fraction * threshold)]:
-                blob = _refine(sub, lab, j, region, polarity, level, config)
+            # The component's window (bounding box + margin): all that its refinement reads.
+            cx0, cy0, cx1, cy1 = max(bx - m, 0), max(by - m, 0), min(bx + bw + m, w), min(by + bh + m, h)
+            crop, crop_labels = diff[cy0:cy1, cx0:cx1], labels[cy0:cy1, cx0:cx1]
+            window = (x0 + cx0, y0 + cy0, x0 + cx1, y0 + cy1)
+            truncated = bx == 0 or by == 0 or bx + bw == w or by + bh == h
+            parts = _split(crop, crop_labels, i, config) if polarity > 0 else None
+            for lab, j, level in parts or [(crop_labels, i, config.weight_fraction * threshold)]:
+                blob = _refine(crop, lab, j, window, polarity, level, config)
                 if blob is not None:
-                    blobs.append(blob)
+                    blobs.append(replace(blob, truncated=truncated))
     return blobs
 
 
@@ -384,7 +467,9 @@ def _refine(
     aspect = float(np.sqrt(ev[1] / ev[0])) if ev[0] > 0.0 else np.inf
     smooth = cv2.blur(contrast, (3, 3), borderType=cv2.BORDER_REPLICATE)
     peak = float(smooth[lab == label].max())
-    radius = float(np.sqrt(np.count_nonzero(own & (contrast > 0.5 * peak)) / np.pi))
+    area = np.count_nonzero(own & (contrast > 0.5 * peak))
+    radius = float(np.sqrt(area / np.pi))
+    fill = float(area / (4.0 * np.pi * np.sqrt(ev[0] * ev[1]))) if ev[0] > 0.0 else np.inf
     ci = min(max(round(cv) - wy0, 0), wy1 - wy0 - 1)
     cj = min(max(round(cu) - wx0, 0), wx1 - wx0 - 1)
     ox, oy = region[0], region[1]
@@ -395,38 +480,59 @@ def _refine(
         peak=peak,
         radius_px=radius,
         aspect=aspect,
+        fill=fill,
         centre_contrast=float(polarity * smooth[ci, cj]),
         box=(ox + bx, oy + by, ox + ex, oy + ey),
         truncated=bx == 0 or by == 0 or ex == w or ey == h,
     )
 
 
-def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: DetectorConfig) -> tuple[int, set[int]]:
-    """Index of the target blob (−1 if none or occluded) and the indices of the bright dots inside any marker."""
-    markers = [
-        i
-        for i, b in enumerate(blobs)
-        if b.polarity < 0
+def _is_cue(b: Blob, config: DetectorConfig) -> bool:
+    """A cue's image: bright, whole, round (aspect) and filled like a disc (not a ring, a cross or a corner)."""
+    return (
+        b.polarity > 0
         and not b.truncated
-        and b.aspect <= config.max_target_aspect
-        and b.centre_contrast >= -config.target_centre_ratio * b.peak
-    ]
-    dots = {
-        j
-        for i in markers
-        for j, d in enumerate(blobs)
-        if d.polarity > 0 and np.linalg.norm(d.uv - blobs[i].uv) <= 0.4 * blobs[i].radius_px and _contains(blobs[i].box, d.box)
-    }
-    if not markers:
-        return -1, dots
+        and b.aspect <= config.max_aspect
+        and config.min_fill <= b.fill <= config.max_fill
+        and b.radius_px <= config.max_feature_radius_px
+    )
+
+
+def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: DetectorConfig) -> tuple[int, set[int]]:
+    """Index of the target blob (−1 if none, ambiguous or occluded) and the indices of the bright dots inside any marker.
+
+    A marker: a whole dark blob, not too elongated,
+    filled like a disc (not a line, a cross or a corner), of at least the least radius,
+    whose centre is bright enough and which, when large enough to resolve it,
+    has exactly one dot of the marker's proportions. Without a prediction it must be
+    the only one in the frame; with one, the only one within the gate.
+    """
+    markers, dots = [], set()
+    for i, b in enumerate(blobs):
+        if (
+            b.polarity > 0
+            or b.truncated
+            or b.aspect > config.max_target_aspect
+            or b.radius_px < config.min_target_radius_px
+            or not config.target_fill[0] <= b.fill <= config.target_fill[1]
+            or b.centre_contrast < -config.target_centre_ratio * b.peak
+        ):
+            continue
+        inside = [
+            j
+            for j, d in enumerate(blobs)
+            if d.polarity > 0 and np.linalg.norm(d.uv - b.uv) <= 0.4 * b.radius_px and _contains(b.box, d.box)
+        ]
+        dots.update(inside)
+        lo, hi = config.target_dot_ratio
+        resolved = b.radius_px >= config.resolved_target_px
+        if not resolved or (len(inside) == 1 and lo <= blobs[inside[0]].radius_px / b.radius_px <= hi):
+            markers.append(i)
     if predicted is not None:
-        dist = [np.linalg.norm(blobs[i].uv - predicted) for i in markers]
-        best = int(np.argmin(dist))
-        if dist[best] > config.target_gate_px:
-            return -1, dots
-        chosen = markers[best]
-    else:
-        chosen = max(markers, key=lambda i: blobs[i].flux)
+        markers = [i for i in markers if np.linalg.norm(blobs[i].uv - predicted) <= config.target_gate_px]
+    if len(markers) != 1:
+        return -1, dots
+    chosen = markers[0]
     box = _grow(blobs[chosen].box, config.margin_px)
     size = 4.0 * blobs[chosen].radius_px  # an occluder is a feature-sized blob, not a bright stretch of background
     occluded = any(

@@ -20,6 +20,12 @@ clean chain.
 ``MujocoPlant.render_grey`` (camera index → (H, W) uint8): the same detector and
 tracking then run on MuJoCo's offscreen frames; ``dropout`` does not apply there.
 
+``scene``: a realistic scene (``ncsm.vision.scene``) behind the features. The
+built-in renderer draws its background, lights the marker as the wall at B and
+applies the exposure drift and vignetting; frames from ``frame_source`` (which
+draws the scene itself) get the same exposure, vignetting and ``pixel_noise``.
+Frame k is taken at t = k / ``rate_hz`` (the exposure's clock).
+
 Perspective: with ``correct_perspective`` each cue's centroid is moved to the
 projected centre of its sphere (``correct_sphere_offsets``), the silhouette
 half-angle taken from the blob's own measured radius — no depth from the truth.
@@ -43,7 +49,8 @@ from ncsm.vision.detect import (
     detect,
     sphere_half_angle_from_size,
 )
-from ncsm.vision.render import VisionError, render_frame
+from ncsm.vision.render import Exposure, VisionError, expose, render_frame
+from ncsm.vision.scene import CUE_LEVEL, Scene, SceneRenderer
 
 
 @dataclass(frozen=True)
@@ -86,6 +93,7 @@ class RenderedImager:
         tracking: Tracking = Tracking(),
         correct_perspective: bool = True,
         frame_source: Callable[[int], np.ndarray] | None = None,
+        scene: Scene | None = None,
     ) -> None:
         self._cams = tuple(CameraModel.from_config(c) for c in cameras)
         self._vision = vision
@@ -96,6 +104,9 @@ class RenderedImager:
         self._source = frame_source
         self._tracks: list[_Track | None] = [None] * len(self._cams)
         self._last: tuple[Frame, ...] = ()
+        self._views = None if scene is None else tuple(SceneRenderer(cam, scene) for cam in self._cams)
+        self._exposure = Exposure() if scene is None else Exposure(cue=CUE_LEVEL, ring=scene.ring_level, dot=scene.dot_level)
+        self._count = 0  # frames taken
 
     def move_camera(self, j: int, camera: CameraModel) -> None:
         """Camera j's true pose changes (a bump, ``ncsm.sensors.faults``): later frames are drawn from it."""
@@ -119,10 +130,16 @@ class RenderedImager:
         v = self._vision
         # Fixed draw order per frame: the dropout draws for every camera, then each camera's noise seed.
         dropped = self._rng.random(size=(len(self._cams), M + 1)) < v.dropout
+        t = self._count / v.rate_hz
+        self._count += 1
         frames = []
         for k, cam in enumerate(self._cams):
+            view = None if self._views is None else self._views[k]
+            response = None if view is None else view.response(t)
             if self._source is not None:
                 image = self._source(k)  # e.g. MuJoCo's offscreen frame of camera k; dropout does not apply
+                if view is not None:  # the scene is in the frame; the sensor's exposure, vignetting and noise are not
+                    image = expose(image.astype(np.float32), v.pixel_noise, self._rng, response)
             else:
                 image = render_frame(
                     cam,
@@ -134,6 +151,9 @@ class RenderedImager:
                     v.blur_px,
                     v.pixel_noise,
                     self._rng,
+                    self._exposure,
+                    background=None if view is None else view.background(B_K, normal_K),
+                    response=response,
                 )
             track = self._tracks[k]
             pred_cues, gates, pred_target = _predict(track, M, self._tracking)

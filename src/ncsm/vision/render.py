@@ -91,20 +91,37 @@ def render_frame(
     rng: np.random.Generator,
     exposure: Exposure = Exposure(),
     supersample: int = SUPERSAMPLE,
+    background: NDArray[np.float32] | None = None,
+    response: NDArray[np.float32] | None = None,
 ) -> NDArray[np.uint8]:
     """One 8-bit grey frame (H, W) of the cues and the marker seen by ``cam``.
 
     spheres_K (M, 3): cue centres in K (m); ring_center_K (3,) is B in K, or None
     for no marker; ring_normal_K (3,) the wall normal in K (any length, either
     sign). Features behind the camera or out of the frame are not drawn; partly
-    visible ones are clipped at the frame edge. Draws from ``rng`` only when
-    ``pixel_noise`` > 0.
+    visible ones are clipped at the frame edge. ``background`` (H, W) replaces the
+    uniform ``exposure.background`` (a scene, ``ncsm.vision.scene``) and
+    ``response`` (H, W) multiplies the optical image before the noise (exposure
+    gain × vignetting). Draws from ``rng`` only when ``pixel_noise`` > 0.
+    """
+    optical = render_optical(
+        cam, spheres_K, sphere_radius, ring_center_K, ring_normal_K, ring_radius, blur_px, exposure, supersample, background
+    )
+    return expose(optical, pixel_noise, rng, response)
+
+
+def expose(
+    optical: NDArray[np.float32], pixel_noise: float, rng: np.random.Generator, response: NDArray[np.float32] | None = None
+) -> NDArray[np.uint8]:
+    """The sensor: an optical image (H, W) float32, grey levels, times ``response`` (if given), plus Gaussian
+    noise of ``pixel_noise`` (one ``rng`` draw seeds it when > 0), rounded and saturated to uint8.
+
+    ``optical`` is overwritten.
     """
     if pixel_noise < 0.0:
         raise VisionError(f"pixel_noise must be non-negative, got {pixel_noise}")
-    optical = render_optical(
-        cam, spheres_K, sphere_radius, ring_center_K, ring_normal_K, ring_radius, blur_px, exposure, supersample
-    )
+    if response is not None:
+        optical *= response
     # +0.5 before truncation rounds to the nearest grey level (half up); clipping saturates at 0 and 255.
     if pixel_noise > 0.0:
         cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
@@ -127,6 +144,7 @@ def render_optical(
     blur_px: float,
     exposure: Exposure = Exposure(),
     supersample: int = SUPERSAMPLE,
+    background: NDArray[np.float32] | None = None,
 ) -> NDArray[np.float32]:
     """The noise-free, unquantised image (H, W) float32 in grey levels: ``render_frame`` before noise and rounding.
 
@@ -135,7 +153,11 @@ def render_optical(
     before the pixel integration as in a camera (blurring the pixel coverages
     instead would keep their sub-pixel sampling error, ≈ 0.01–0.02 px on the
     centroid of a 5 px² disc). ``supersample`` is the number of rays per pixel side
-    on the features' edges (a multiple of FINE).
+    on the features' edges (a multiple of FINE). ``background`` (H, W) float32:
+    what lies behind the features instead of the uniform ``exposure.background``;
+    the features are then drawn over it and only their difference from it is
+    blurred (a textured background is already smooth at the pixel scale, and is
+    not blurred twice inside the features' boxes).
     """
     spheres = np.asarray(spheres_K, dtype=float).reshape(-1, 3)
     if sphere_radius <= 0.0 or ring_radius <= 0.0 or blur_px < 0.0 or supersample < FINE or supersample % FINE:
@@ -156,20 +178,35 @@ def render_optical(
         if box is not None:
             layers.append((box, partial(sphere_coverage, cam, spheres[i], sphere_radius), exposure.cue))
     W, H = cam.resolution
-    frame = np.full((H, W), exposure.background, dtype=np.float32)
+    if background is None:
+        frame = np.full((H, W), exposure.background, dtype=np.float32)
+    elif background.shape != (H, W):
+        raise VisionError(f"background must have shape {(H, W)}, got {background.shape}")
+    else:
+        frame = background.astype(np.float32, copy=True)
     pad = math.ceil(4.0 * blur_px) + 1 if blur_px > 0.0 else 0
     for region in merge_boxes([_pad_box(box, pad, W, H) for box, _, _ in layers]):
         rx0, ry0, rx1, ry1 = region
-        canvas = np.full(((ry1 - ry0) * fine, (rx1 - rx0) * fine), exposure.background, dtype=np.float32)
+        if background is None:
+            base = np.full(((ry1 - ry0) * fine, (rx1 - rx0) * fine), exposure.background, dtype=np.float32)
+        else:
+            base = cv2.resize(frame[ry0:ry1, rx0:rx1], None, fx=fine, fy=fine, interpolation=cv2.INTER_NEAREST)
+        canvas = base.copy()
         for box, cover, level in layers:
             if boxes_overlap(box, region):  # then inside it: regions are disjoint unions of padded boxes
                 x0, y0, x1, y1 = box
                 patch = canvas[(y0 - ry0) * fine : (y1 - ry0) * fine, (x0 - rx0) * fine : (x1 - rx0) * fine]
                 patch += (cover(box, supersample // fine, fine) * (level - patch)).astype(np.float32)
+        if background is not None:
+            canvas -= base  # the features' difference from the background: only it is blurred
         if blur_px > 0.0:
             s = blur_px * fine
             canvas = cv2.GaussianBlur(canvas, (0, 0), sigmaX=s, sigmaY=s, borderType=cv2.BORDER_REPLICATE)
-        frame[ry0:ry1, rx0:rx1] = cv2.resize(canvas, (rx1 - rx0, ry1 - ry0), interpolation=cv2.INTER_AREA)  # pixel means
+        means = cv2.resize(canvas, (rx1 - rx0, ry1 - ry0), interpolation=cv2.INTER_AREA)  # pixel means
+        if background is None:
+            frame[ry0:ry1, rx0:rx1] = means
+        else:
+            frame[ry0:ry1, rx0:rx1] += means
     return frame
 
 
