@@ -36,15 +36,19 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ncsm.errors import ScenarioError
-from ncsm.geometry import target_frame
+from ncsm.geometry import UP, target_frame
 from ncsm.plant.arm import STANDARD_GRAVITY
 from ncsm.plant.terrain import Terrain, height_grid
 from ncsm.scenario import Camera, Scenario
+
+if TYPE_CHECKING:
+    from ncsm.vision.scene import Scene
 
 Array = NDArray[np.float64]
 
@@ -75,6 +79,7 @@ HOUSING_HALF_SIZE = 0.02  # m, camera housings: cubes behind the optical centres
 WALL_HALF_SIZE = (2.5, 2.0, 0.05)  # m, half extents along t1 (horizontal), t2, n (thickness)
 MARKER_CENTRE_FRACTION = 0.5  # radius of the marker's white centre / vision.target_radius
 MARKER_RELIEF = 5e-4  # m, each marker layer stands this far proud of the one below
+TEXTURE_SETBACK = 1e-3  # m, realistic scene: the wall box behind its textured face (no depth fighting)
 PIXEL_PITCH = 1e-6  # m, nominal sensor pixel (MuJoCo's intrinsics need a sensor size; only focal_px matters)
 HFIELD_POINTS_PER_WAVELENGTH = 40  # uneven ground: height-field samples per ``terrain_wavelength_m`` (2.5 cm at 1 m)
 HFIELD_MAX_POINTS = 801  # per side; a larger area gets a coarser grid
@@ -82,7 +87,11 @@ HFIELD_MARGIN_M = 3.0  # m the height field extends beyond the start and B
 HFIELD_BASE_M = 0.1  # m of solid below the field's lowest point (MuJoCo's hfield base)
 CONTACT_TIME_CONSTANT = 0.002  # s, stiffness of the wheel, support and joint-limit constraints (MuJoCo solref)
 IMPRATIO = 10.0  # MuJoCo's friction-to-normal impedance ratio: > 1 makes friction harder (less creep)
+HEADLIGHT_DIFFUSE = 0.25  # realistic scene: the headlight's diffuse part (its ambient is the scene's)
+WALL_TEXTURE, FLOOR_TEXTURE = "wall.png", "floor.png"  # realistic scene: names of scene_assets' files
+FLOOR_TILE_M = 4.0  # m, period of the realistic scene's floor texture
 OFFSCREEN_SAMPLES = 4  # multisample anti-aliasing of the offscreen frames
+HIDDEN_GROUP = 3  # MuJoCo geom group not drawn by default (the realistic scene's contact wall)
 LINK_GROUP = 2  # MuJoCo geom group of the drawn arm link, so that frames can be rendered without it
 
 # Colours (RGBA) as the cameras see them; cues and the marker centre are emissive white.
@@ -212,14 +221,24 @@ def _add(parent: ET.Element, tag: str, **attrs: object) -> ET.Element:
 
 
 def _wall(world: ET.Element, scenario: Scenario) -> None:
-    """The wall (a box whose face through B has normal n) and the marker discs on its face."""
+    """The wall (a box whose face through B has normal n) and the marker discs on its face.
+
+    Realistic scene: the wall's contact box is not drawn (``HIDDEN_GROUP``); a drawn copy stands
+    TEXTURE_SETBACK behind it and a visual plane through B carries the wall's texture (``scene_assets``),
+    so the tip meets the wall at B's plane in either scene.
+    """
     n, t1, t2 = target_frame(scenario.target.normal)
     B = scenario.target.B
     axes = np.concatenate([t1, t2])  # box x = t1, y = t2, so its z = t1 × t2 = n
     half = np.array(WALL_HALF_SIZE)
     radius = scenario.vision.target_radius
     _add(world, "geom", name="wall", type="box", size=half, pos=B - n * half[2], xyaxes=axes, rgba=WALL_RGBA,
-         conaffinity=1 | ARM_CONTACT_BIT)
+         conaffinity=1 | ARM_CONTACT_BIT, group=0 if scenario.vision.scene == "uniform" else HIDDEN_GROUP)
+    if scenario.vision.scene == "realistic":
+        _add(world, "geom", name="wall_look", class_="visual", type="box", size=half,
+             pos=B - n * (half[2] + TEXTURE_SETBACK), xyaxes=axes, rgba=WALL_RGBA)
+        _add(world, "geom", name="wall_face", class_="visual", type="plane", size=[half[0], half[1], 1.0], pos=B,
+             xyaxes=axes, material="wall")
     _add(world, "geom", name="marker_ring", class_="visual", type="cylinder", size=[radius, 0.5 * MARKER_RELIEF],
          pos=B + n * (0.5 * MARKER_RELIEF), xyaxes=axes, rgba=BLACK_RGBA)
     _add(world, "geom", name="marker_centre", class_="visual", type="cylinder",
@@ -319,11 +338,12 @@ def ground_grid(scenario: Scenario, terrain: Terrain, start_xy: Array) -> Ground
 
 
 def _ground(world: ET.Element, asset: ET.Element, scenario: Scenario, terrain: Terrain | None,
-            start_xy: Array) -> None:
+            start_xy: Array, look: dict[str, object]) -> None:
     """The ground: a plane, or on uneven ground a height field of the terrain (``ground_grid``) over a plane
-    at its base (beyond the field's edges the ground drops there: a cart never gets that far)."""
+    at its base (beyond the field's edges the ground drops there: a cart never gets that far); ``look`` is
+    its geoms' colour or material."""
     if terrain is None:
-        _add(world, "geom", name="ground", type="plane", size=[0, 0, 1], rgba=GROUND_RGBA)
+        _add(world, "geom", name="ground", type="plane", size=[0, 0, 1], **look)
         return
     grid = ground_grid(scenario, terrain, start_xy)
     z0, z1 = float(grid.heights.min()), float(grid.heights.max())
@@ -331,8 +351,38 @@ def _ground(world: ET.Element, asset: ET.Element, scenario: Scenario, terrain: T
     nrow, ncol = grid.heights.shape
     _add(asset, "hfield", name="ground", nrow=nrow, ncol=ncol, size=[*grid.half, rise, HFIELD_BASE_M],
          elevation=((grid.heights - z0) / rise).ravel())
-    _add(world, "geom", name="ground", type="hfield", hfield="ground", pos=[*grid.centre, z0], rgba=GROUND_RGBA)
-    _add(world, "geom", name="below", type="plane", size=[0, 0, 1], pos=[0, 0, z0 - HFIELD_BASE_M], rgba=GROUND_RGBA)
+    _add(world, "geom", name="ground", type="hfield", hfield="ground", pos=[*grid.centre, z0], **look)
+    _add(world, "geom", name="below", type="plane", size=[0, 0, 1], pos=[0, 0, z0 - HFIELD_BASE_M], **look)
+
+
+def _scene(scenario: Scenario) -> Scene | None:
+    """The realistic scene of the scenario's [vision] (seeded by its run), or None for the uniform one."""
+    if scenario.vision.scene == "uniform":
+        return None
+    from ncsm.vision.scene import build_scene  # OpenCV only for a realistic scene
+
+    return build_scene(float(scenario.target.B[2]), scenario.run.seed)
+
+
+def scene_assets(scenario: Scenario) -> dict[str, bytes]:
+    """The texture files ``build_mjcf`` refers to (PNG bytes by name; MuJoCo's ``assets``), empty for the uniform scene.
+
+    The wall texture is the scene's wall albedo times its light pool relative to
+    the wall's uniform light (MuJoCo's own lights add the ambient and directional
+    parts), its top row at the wall's top edge, B at its centre; the floor is the
+    scene's floor tile.
+    """
+    scene = _scene(scenario)
+    if scene is None:
+        return {}
+    import cv2
+
+    from ncsm.vision.scene import wall_radiance
+
+    wall = wall_radiance(scene) / (255.0 * scene.lighting.wall)
+    images = {WALL_TEXTURE: wall, FLOOR_TEXTURE: scene.floor_albedo}
+    return {name: cv2.imencode(".png", np.clip(255.0 * a + 0.5, 0, 255).astype(np.uint8))[1].tobytes()
+            for name, a in images.items()}
 
 
 def build_mjcf(scenario: Scenario, timestep: float, terrain: Terrain | None = None,
@@ -355,20 +405,39 @@ def build_mjcf(scenario: Scenario, timestep: float, terrain: Terrain | None = No
     visual = _add(root, "visual")
     _add(visual, "global", offwidth=W, offheight=H)
     _add(visual, "quality", shadowsize=0, offsamples=OFFSCREEN_SAMPLES)
-    _add(visual, "headlight", ambient=[0.35] * 3, diffuse=[0.45] * 3, specular=[0] * 3)
+    scene = _scene(scenario)
+    if scene is None:
+        _add(visual, "headlight", ambient=[0.35] * 3, diffuse=[0.45] * 3, specular=[0] * 3)
+    else:
+        _add(visual, "headlight", ambient=[scene.lighting.ambient] * 3, diffuse=[HEADLIGHT_DIFFUSE] * 3, specular=[0] * 3)
     _add(visual, "map", znear=0.005, zfar=60)
     _add(root, "statistic", extent=1, center=[0, 0, 0.5])  # sets the clip planes' scale (znear × extent)
     asset = _add(root, "asset")
     _add(asset, "material", name="matte", specular=0, shininess=0, reflectance=0)
     _add(asset, "material", name="glow", rgba=WHITE_RGBA, emission=1, specular=0, shininess=0)
+    if scene is not None:
+        _add(asset, "texture", name="wall", type="2d", file=WALL_TEXTURE)
+        _add(asset, "texture", name="floor", type="2d", file=FLOOR_TEXTURE)
+        _add(asset, "material", name="wall", texture="wall", texrepeat=[1, 1], specular=0, shininess=0, reflectance=0)
+        _add(asset, "material", name="floor", texture="floor", texrepeat=[1.0 / FLOOR_TILE_M] * 2, texuniform="true",
+             specular=0, shininess=0, reflectance=0)
     default = _add(root, "default")
     _add(default, "geom", material="matte")
     _add(_add(default, "default", class_="visual"), "geom", contype=0, conaffinity=0, group=1)
     world = _add(root, "worldbody")
-    _add(world, "light", name="sun", directional="true", castshadow="false", pos=[0, 0, 10], dir=[0.3, 0.2, -1],
-         diffuse=[0.4] * 3, specular=[0] * 3)
     start = scenario.start_pose[:2] if start_xy is None else np.asarray(start_xy, dtype=float)
-    _ground(world, asset, scenario, terrain, start)
+    if scene is None:
+        _add(world, "light", name="sun", directional="true", castshadow="false", pos=[0, 0, 10], dir=[0.3, 0.2, -1],
+             diffuse=[0.4] * 3, specular=[0] * 3)
+        _ground(world, asset, scenario, terrain, start, {"rgba": GROUND_RGBA})
+    else:
+        light = scene.lighting
+        n, t1, _ = target_frame(scenario.target.normal)
+        ce = np.cos(light.elevation_rad)
+        toward = -(ce * np.cos(light.azimuth_rad) * n + ce * np.sin(light.azimuth_rad) * t1) - np.sin(light.elevation_rad) * UP
+        _add(world, "light", name="sun", directional="true", castshadow="false", pos=[0, 0, 10], dir=toward,
+             diffuse=[light.directional] * 3, specular=[0] * 3)
+        _ground(world, asset, scenario, terrain, start, {"material": "floor"})
     _wall(world, scenario)
     _cart(world, scenario)
     actuators = _add(root, "actuator")

@@ -68,6 +68,7 @@ from ncsm.plant.mjcf import (
     build_mjcf,
     camera_name,
     mass_layout,
+    scene_assets,
 )
 from ncsm.plant.terrain import Terrain, body_rotation
 from ncsm.scenario import Scenario
@@ -152,7 +153,7 @@ class MujocoPlant:
         self._h = h = self._dt / self._substeps
         self.terrain = terrain
         self._xml = build_mjcf(scenario, h, terrain, np.asarray(pose0, dtype=float)[:2])
-        self._model = model = mj.MjModel.from_xml_string(self._xml)
+        self._model = model = mj.MjModel.from_xml_string(self._xml, scene_assets(scenario))
         self._data = data = mj.MjData(model)
 
         joints = [model.joint(name) for name in (*WHEEL_JOINTS, ARM_JOINT)]

@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ncsm.geometry import target_frame
-from ncsm.plant.mjcf import WALL_HALF_SIZE
+from ncsm.plant.mjcf import FLOOR_TILE_M, WALL_HALF_SIZE
 from ncsm.sensors.camera import CameraModel, undistort_normalized
 
 Float32 = NDArray[np.float32]
@@ -48,7 +48,6 @@ SceneName = Literal["uniform", "realistic"]
 
 TEXEL_M = 0.005  # texture pitch on wall and floor
 MIP = 8  # the far floor's texels are MIP× coarser (prefiltered)
-FLOOR_TILE_M = 4.0  # the floor texture repeats every 4 m
 ROOM_RADIUS_M = 10.0  # floor radius around B's ground point; beyond it the dark room
 SKIRTING_M = 0.10  # height of the dark skirting board at the bottom of the wall
 KEEPOUT_M = 0.30  # no decal closer than this to B (the marker stays the only marker-like thing near B)
