@@ -123,7 +123,9 @@ def main() -> None:
     for scene_name in args.scenes.split(","):
         rng = np.random.default_rng(7)
         for distance in (float(x) for x in args.distances.split(",")):
-            t_miss, c_miss, t_err, c_err, wrong, radius = {"search": [], "tracked": []}, {"search": [], "tracked": []}, [], [], 0, []
+            t_miss: dict[str, list] = {"search": [], "tracked": []}
+            c_miss: dict[str, list] = {"search": [], "tracked": []}
+            t_err, c_err, wrong, radius = [], [], 0, []
             for sc, theta3 in starts(rng, distance, args.trials, args.target_radius):
                 for cam, image, cues_K, B_K, ms in frames(sc, theta3, scene_name, args.mujoco, rng):
                     depth = np.linalg.norm(B_K - cam.p_KO)

@@ -136,7 +136,8 @@ def test_distractors_are_rejected_with_predictions():
     # Within the noise (σ ≈ 0.007 px): the clutter moves the estimated noise level, hence the weight threshold.
     np.testing.assert_allclose(got.cues_uv, ref.cues_uv, atol=0.03)
     np.testing.assert_allclose(got.target_uv, ref.target_uv, atol=0.1)
-    assert len(got.blobs) >= len(ref.blobs) + 4
+    assert len(got.blobs) >= len(ref.blobs) + 3  # the look-alikes and the spot; the streak is outside every gate,
+    # where a tracked frame is not searched
 
 
 def test_distractors_are_rejected_without_predictions():

@@ -71,7 +71,12 @@ Array = NDArray[np.float64]
 
 COARSE = 4  # block size of the coarse image on which candidates are located
 LINE_FILL = 0.3  # a coarse component filling less of its bounding box is a line or an edge, not a blob
-SMOOTH_PX = 5  # box smoothing before the full-resolution background's extrema
+# Marker design rule (docs/vision.md §7): a marker whose outer radius images to MARKER_MIN_RADIUS_PX or more is
+# found (tracked, in either scene) within MARKER_PRECISION_PX of B's projection; the default marker stays 1.3×
+# above it over the default working range (tests/test_vision_backgrounds.py).
+MARKER_MIN_RADIUS_PX = 3.0
+MARKER_PRECISION_PX = 0.2
+MAX_RESCALE = 4.0  # largest rescaling of a bright blob's contrast (where its surround is nearly as bright)
 MAD_SIGMA = 1.4826  # σ of a normal distribution per median absolute deviation
 
 
@@ -82,7 +87,7 @@ class DetectorConfig:
     threshold_sigma: float = 5.0  # candidate threshold in units of the estimated noise σ
     min_contrast: float = 12.0  # grey levels: floor of the candidate threshold
     weight_fraction: float = 0.5  # centroid weights: contrast minus this × the candidate threshold
-    max_feature_radius_px: float = 14.0  # largest image radius of a cue or the marker: the background's scale
+    max_feature_radius_px: float = 24.0  # largest image radius of a cue or the marker (22 mm at 1 m): the background's scale
     min_fill: float = 0.6  # cues: least area above half peak / area of the ellipse of the weighted second moments
     max_fill: float = 1.6  # cues: largest such ratio (a uniform disc: ≈ 1; a ring, a cross or an L: far off)
     min_target_radius_px: float = 1.0  # target: smallest equivalent radius of the dark annulus
@@ -93,7 +98,7 @@ class DetectorConfig:
     max_target_aspect: float = 2.0  # target: a circle seen obliquely is an ellipse (2: 60° off the wall's normal)
     target_fill: tuple[float, float] = (0.6, 1.5)  # target: least and largest fill (the marker: 0.7–1.1 at 2–6 m)
     target_centre_ratio: float = 0.75  # target centre must be brighter than −ratio × its darkness (a dark disc: −1)
-    target_dot_ratio: tuple[float, float] = (0.35, 0.9)  # dot radius / annulus radius (marker: 0.58), when resolved:
+    target_dot_ratio: tuple[float, float] = (0.4, 0.8)  # dot radius / annulus radius (marker: 0.58), when resolved:
     resolved_target_px: float = 5.0  # annulus radius from which the dot's proportion is tested
     gate_px: float = 10.0  # cue gate around a prediction
     target_gate_px: float = 40.0  # target gate around a prediction
@@ -275,18 +280,17 @@ def _structuring(diameter: int) -> NDArray[np.uint8]:
     return cv2.getStructuringElement(cv2.MORPH_RECT, (diameter, diameter))
 
 
-def _background(image: NDArray[np.float32], diameter: int, smooth: int = 1) -> NDArray[np.float32]:
-    """Everything but the features: closing of the opening, by a square of side ``diameter`` px (separable: fast),
-    of ``image`` box-smoothed over ``smooth`` px (so the noise hardly biases the extrema).
+def _background(image: NDArray[np.float32], diameter: int) -> NDArray[np.float32]:
+    """Everything but the features: closing of the opening, by a square of side ``diameter`` px (separable: fast).
 
     The opening removes bright blobs narrower than the square, the closing dark
-    ones (and a marker's bright centre with its ring); edges, lines wider than
-    the square and slow shading pass, so a feature's contrast is against its
-    immediate surround and a feature touching an edge stands apart from it.
+    ones (and a marker's bright centre with its ring); edges (monotone steps,
+    blurred or not), lines wider than the square and slow shading pass
+    unchanged, so a feature's contrast is against its immediate surround and a
+    feature touching an edge stands apart from it.
     """
     se = _structuring(diameter)
-    smoothed = cv2.blur(image, (smooth, smooth), borderType=cv2.BORDER_REPLICATE) if smooth > 1 else image
-    opened = cv2.morphologyEx(smoothed, cv2.MORPH_OPEN, se, borderType=cv2.BORDER_REPLICATE)
+    opened = cv2.morphologyEx(image, cv2.MORPH_OPEN, se, borderType=cv2.BORDER_REPLICATE)
     return cv2.morphologyEx(opened, cv2.MORPH_CLOSE, se, borderType=cv2.BORDER_REPLICATE)
 
 
@@ -314,15 +318,33 @@ def _regions(grey: NDArray[np.uint8], threshold: float, config: DetectorConfig) 
     means = cv2.resize(top, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32)
     minima = cv2.erode(top, np.ones((COARSE, COARSE), np.uint8), anchor=(0, 0))[::COARSE, ::COARSE].astype(np.float32)
     k = _feature_diameter(config, COARSE)
-    mask = _standing_out(means, k, 1, threshold, config) | _standing_out(minima, k, -1, threshold, config)
-    n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     pad = 2 * config.margin_px + COARSE
-    boxes = [
-        (max(COARSE * x - pad, 0), max(COARSE * y - pad, 0), min(COARSE * (x + bw) + pad, W), min(COARSE * (y + bh) + pad, H))
-        for x, y, bw, bh, area in (tuple(int(v) for v in st) for st in stats[1:n])
-        if max(bw, bh) <= 2 * k and (max(bw, bh) <= 2 or area >= LINE_FILL * bw * bh)
-    ]
+    boxes = []
+    for mask, contrast in (_standing_out(means, k, 1, threshold, config), _standing_out(minima, k, -1, threshold, config)):
+        # Each polarity apart (a cue on a dark line is not part of the line); a component too large or too thin
+        # for a feature is looked at again above half its peak (cues on a fainter bright line or stripe).
+        for x, y, bw, bh in _blob_boxes(mask, contrast, k, split=True):
+            p = pad + COARSE * max(bw, bh)  # a part above half the peak: its blob reaches about as far again
+            boxes.append((max(COARSE * x - p, 0), max(COARSE * y - p, 0), min(COARSE * (x + bw) + p, W),
+                          min(COARSE * (y + bh) + p, H)))
     return _union_boxes(boxes, W, H)
+
+
+def _blob_boxes(mask: NDArray[np.uint8], contrast: NDArray[np.float32], k: int, split: bool) -> list[tuple[int, int, int, int]]:
+    """(x, y, w, h) of the components of ``mask`` shaped like a feature: at most 2k across, not a thin line;
+    with ``split``, the feature-shaped parts above half its peak of each component that is not."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    out = []
+    for i in range(1, n):
+        x, y, bw, bh, area = (int(v) for v in stats[i])
+        if max(bw, bh) <= 2 * k and (max(bw, bh) <= 2 or area >= LINE_FILL * bw * bh):
+            out.append((x, y, bw, bh))
+        elif split:
+            comp = labels[y : y + bh, x : x + bw] == i
+            c = contrast[y : y + bh, x : x + bw]
+            top = (comp & (c > 0.5 * float(c[comp].max()))).astype(np.uint8)
+            out += [(x + px, y + py, pw, ph) for px, py, pw, ph in _blob_boxes(top, c, k, split=False)]
+    return out
 
 
 def _union_boxes(boxes: list[Box], W: int, H: int) -> list[Box]:
@@ -353,14 +375,17 @@ def _windows(shape: tuple[int, ...], cues: Array, gates: Array, target: Array, c
     return merge_boxes(boxes)
 
 
-def _standing_out(coarse: NDArray[np.float32], k: int, polarity: int, threshold: float, config: DetectorConfig) -> NDArray[np.uint8]:
-    """Coarse pixels of ``polarity`` contrast above ½ threshold and above ``texture_sigma`` × the local texture's σ."""
+def _standing_out(
+    coarse: NDArray[np.float32], k: int, polarity: int, threshold: float, config: DetectorConfig
+) -> tuple[NDArray[np.uint8], NDArray[np.float32]]:
+    """Coarse pixels of ``polarity`` contrast above ½ threshold and above ``texture_sigma`` × the local texture's σ,
+    and that contrast (polarity-signed, against the local median)."""
     contrast = polarity * (coarse - _background(coarse, k))
     window = min(2 * k + 1, 255)
     level = cv2.medianBlur(np.clip(contrast + 128.5, 0.0, 255.0).astype(np.uint8), window).astype(np.float32) - 128.0
     contrast -= level  # against the local median of the contrast: the background's noise bias out
     texture = cv2.medianBlur(np.clip(np.abs(contrast) + 0.5, 0.0, 255.0).astype(np.uint8), window).astype(np.float32)
-    return (contrast > np.maximum(0.5 * threshold, config.texture_sigma * MAD_SIGMA * texture)).astype(np.uint8)
+    return (contrast > np.maximum(0.5 * threshold, config.texture_sigma * MAD_SIGMA * texture)).astype(np.uint8), contrast
 
 
 def _find_blobs(grey: NDArray[np.uint8], region: Box, threshold: float, config: DetectorConfig) -> list[Blob]:
@@ -376,10 +401,11 @@ def _find_blobs(grey: NDArray[np.uint8], region: Box, threshold: float, config: 
     k = _feature_diameter(config)
     gx0, gy0, gx1, gy1 = max(x0 - k, 0), max(y0 - k, 0), min(x1 + k, W), min(y1 + k, H)
     grown = grey[gy0:gy1, gx0:gx1].astype(np.float32)
-    contrast = grown - _background(grown, k, SMOOTH_PX)
+    contrast = grown - _background(grown, k)
     contrast -= float(np.median(contrast))  # the background's residual bias (its extrema of noise)
     threshold = max(threshold, config.texture_sigma * MAD_SIGMA * float(np.median(np.abs(contrast))))
     diff = contrast[y0 - gy0 : y1 - gy0, x0 - gx0 : x1 - gx0]
+    raw = grown[y0 - gy0 : y1 - gy0, x0 - gx0 : x1 - gx0]
     blobs = []
     for polarity in (1, -1):
         n, labels, stats, _ = cv2.connectedComponentsWithStats((polarity * diff > threshold).astype(np.uint8), connectivity=8)
@@ -393,19 +419,20 @@ def _find_blobs(grey: NDArray[np.uint8], region: Box, threshold: float, config: 
             cx0, cy0, cx1, cy1 = max(bx - m, 0), max(by - m, 0), min(bx + bw + m, w), min(by + bh + m, h)
             crop, crop_labels = diff[cy0:cy1, cx0:cx1], labels[cy0:cy1, cx0:cx1]
             window = (x0 + cx0, y0 + cy0, x0 + cx1, y0 + cy1)
-            truncated = bx == 0 or by == 0 or bx + bw == w or by + bh == h
             parts = _split(crop, crop_labels, i, config) if polarity > 0 else None
             for lab, j, level in parts or [(crop_labels, i, config.weight_fraction * threshold)]:
-                blob = _refine(crop, lab, j, window, polarity, level, config)
-                if blob is not None:
-                    blobs.append(replace(blob, truncated=truncated))
+                blob = _refine(crop, raw[cy0:cy1, cx0:cx1], lab, j, window, polarity, level, config)
+                if blob is not None:  # cut by the frame or the search region, not by the crop
+                    bx0, by0, bx1, by1 = blob.box
+                    blobs.append(replace(blob, truncated=bx0 == x0 or by0 == y0 or bx1 == x1 or by1 == y1))
     return blobs
 
 
 def _split(
     sub: NDArray[np.float32], labels: NDArray[np.int32], label: int, config: DetectorConfig
 ) -> list[tuple[NDArray[np.int32], int, float]] | None:
-    """Touching cues: the parts of bright component ``label`` above half its peak, if there are several; else None.
+    """Touching cues, or a cue on a fainter bright line: the parts of bright component ``label`` above half its
+    peak, if there are several or one of less than half its area; else None.
 
     Half the peak above the background around the component (its window's border
     median). Returns (label map, label, weight threshold) per part; in each map
@@ -419,8 +446,8 @@ def _split(
     level = 0.5 * (float(sub[comp].max()) - base)
     n, parts, stats, _ = cv2.connectedComponentsWithStats((comp & (sub - base > level)).astype(np.uint8), connectivity=8)
     big = [k for k in range(1, n) if stats[k, 4] >= config.min_area_px]
-    if len(big) < 2:
-        return None
+    if not big or (len(big) == 1 and stats[big[0], 4] > 0.5 * np.count_nonzero(comp)):
+        return None  # one blob, not one on a fainter line or stripe that it would otherwise be measured with
     merged = np.where(comp, parts, -1).astype(np.int32)
     return [(merged, k, level) for k in big]
 
@@ -432,6 +459,7 @@ def _border(a: NDArray[np.float32]) -> NDArray[np.float32]:
 
 def _refine(
     sub: NDArray[np.float32],
+    raw: NDArray[np.float32],
     labels: NDArray[np.int32],
     label: int,
     region: Box,
@@ -441,6 +469,7 @@ def _refine(
 ) -> Blob | None:
     """Background-subtracted, thresholded-weight centroid and shape of component ``label`` of region ``sub``.
 
+    ``sub`` is the contrast, ``raw`` the grey levels of the same pixels.
     Weights w = max(signal − threshold, 0) on the component's own pixels and on
     unlabelled ones (0); pixels with any other label are excluded. None if no
     pixel stands above its window's background by the threshold.
@@ -454,7 +483,18 @@ def _refine(
     lab = labels[wy0:wy1, wx0:wx1]
     contrast = polarity * (win - np.median(_border(win)))
     own = (lab == label) | (lab == 0)
-    signal = contrast if polarity > 0 else np.abs(contrast)  # a dark marker's bright centre counts too
+    if polarity > 0:
+        # A uniformly bright cue over an uneven surround (an edge, a texture): its coverage of a pixel is
+        # (I − bg) / (L − bg) with the pixel's own background bg; contrasts are rescaled to the window's median
+        # background so that the weights follow coverage, not the surround (a uniform surround: unchanged).
+        bright = raw[wy0:wy1, wx0:wx1]
+        bg = bright - contrast
+        level = float(cv2.blur(bright, (3, 3), borderType=cv2.BORDER_REPLICATE)[lab == label].max())
+        span = level - float(np.median(_border(bg)))
+        signal = contrast * np.clip(span / np.maximum(level - bg, threshold), 0.0, MAX_RESCALE)
+        contrast = signal
+    else:
+        signal = np.abs(contrast)  # a dark marker's bright centre counts too
     weights = np.where(own, np.maximum(signal - threshold, 0.0), 0.0).astype(float)
     flux = float(weights.sum())
     if flux <= 0.0:
@@ -501,7 +541,7 @@ def _is_cue(b: Blob, config: DetectorConfig) -> bool:
 def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: DetectorConfig) -> tuple[int, set[int]]:
     """Index of the target blob (−1 if none, ambiguous or occluded) and the indices of the bright dots inside any marker.
 
-    A marker: a whole dark blob, not too elongated,
+    A marker: a whole dark blob of at least ``min_contrast``, not too elongated,
     filled like a disc (not a line, a cross or a corner), of at least the least radius,
     whose centre is bright enough and which, when large enough to resolve it,
     has exactly one dot of the marker's proportions. Without a prediction it must be
@@ -515,6 +555,7 @@ def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: Det
             or b.aspect > config.max_target_aspect
             or b.radius_px < config.min_target_radius_px
             or not config.target_fill[0] <= b.fill <= config.target_fill[1]
+            or b.peak < config.min_contrast
             or b.centre_contrast < -config.target_centre_ratio * b.peak
         ):
             continue
