@@ -5,7 +5,7 @@ Run: .venv/bin/python benchmarks/bench_vision.py   (prints tables; about a minut
 Scenes: the default scenario's two true 1280×960 cameras; the three cues at
 random joint angles over the arm's range; the target on the default wall seen
 from random default-sweep starts (distance 2–5 m, bearing ±30°, heading ±15°,
-height 0.25–0.60 m); default [vision] (cue radius 8 mm, marker 12 mm, blur
+height 0.25–0.60 m); default [vision] (cue radius 8 mm, marker 22 mm, blur
 0.8 px, pixel noise 2 grey levels). Errors are against the exact projection of
 each centre; cues are gated by predictions 1 px off (as a tracker gives), the
 target by a prediction 3 px off.

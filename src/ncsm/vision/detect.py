@@ -11,41 +11,47 @@ Steps (image coordinates (u, v) = (column, row) in px, integers at pixel centres
 1. **Noise and threshold.** The sensor noise σ is estimated from horizontal
    pixel differences (median absolute deviation over every 32nd row); the
    candidate threshold is T = max(threshold_sigma·σ, min_contrast) grey levels.
-2. **Regions.** On a COARSE× smaller image (block means: the noise drops by
-   COARSE, blobs of a few px keep their contrast) pixels that differ by T/2 from
-   a feature-skipping box mean of ``background_px`` (the local background) mark
-   the regions worth a look; each becomes a padded box at full resolution (the
-   whole frame is searched every time, so a feature is found wherever it is).
-3. **Components.** In each region the pixels brighter (darker) than the local
-   background (the coarse one, interpolated) by T form bright (dark)
-   8-connected components. A bright component that falls apart above half its
-   peak is two or more touching cues: each part becomes a blob of its own (its
-   weights then start at half the peak).
-4. **Centroid.** Each blob is refined in a window of its bounding box plus
-   ``margin_px``: background = median of the window's border; weights
-   w = max(s − t, 0) with s = I − background for a bright blob and |I − background|
-   for a dark one (the marker's bright centre counts too), t = weight_fraction·T,
-   on the blob's own and on unlabelled pixels (pixels of any other component get
-   0, so a close neighbour does not pull). The centroid is the w-weighted mean.
-   The weights vanish continuously at the blob's edge, which keeps the sub-pixel
-   "pixel locking" of thresholded centroids small, and the weight map of a
-   symmetric blob is symmetric, so blur does not bias it.
-5. **Target.** Dark blobs whose centre (3×3 mean) is brighter than
-   −target_centre_ratio × their darkness and not more elongated than
-   ``max_target_aspect``; a bright blob at the centre and inside the marker's box
-   is its dot. With a prediction the nearest within ``target_gate_px`` is taken,
-   otherwise the one of largest flux. A marker overlapped by another bright blob of
-   feature size (a cue in front of it) is reported missing: its centroid would be
-   biased.
-6. **Cues.** Bright blobs not more elongated than ``max_aspect`` and not cut by
-   the frame (or region) edge. With predictions: optimal assignment (Hungarian)
+2. **Background: the surround.** A closing of the opening by a square a little
+   wider than the largest feature image (``max_feature_radius_px``) removes
+   every feature and keeps edges, wide stripes and shading: contrast is
+   measured against each feature's immediate surround, and a feature touching
+   an edge stands apart from it.
+3. **Regions.** When tracking (both predictions given) only windows around the
+   predictions are searched. Otherwise, on COARSE× smaller images (block means
+   for bright blobs, block minima for dark ones) pixels standing out from their
+   background by T/2 and by ``texture_sigma`` × the local texture's robust σ
+   mark the regions worth a look; components too large or too thin for a
+   feature (edges, lines) are dropped unless a part above half their peak is
+   feature-shaped. Each becomes a padded box at full resolution.
+4. **Components and centroid.** In each region the pixels brighter (darker)
+   than the background by T (raised to ``texture_sigma`` × the region's texture
+   σ) form bright (dark) 8-connected components; a bright component that falls
+   apart above half its peak (touching cues, a cue on a fainter line) is split.
+   Each blob is refined in a window of its bounding box plus ``margin_px``:
+   weights w = max(s − t, 0), t = weight_fraction·T, with s the contrast (for a
+   bright blob rescaled to its coverage (I − bg)/(L − bg) with each pixel's own
+   background, so an uneven surround does not pull it; |contrast| for a dark
+   one, so the marker's bright centre counts too), on the blob's own and on
+   unlabelled pixels. The centroid is the w-weighted mean; the weights vanish
+   continuously at the blob's edge (little pixel locking).
+5. **Target.** Whole dark blobs of contrast ≥ ``min_contrast``, aspect ≤
+   ``max_target_aspect``, filled like a disc (``target_fill``), whose centre is
+   brighter than −target_centre_ratio × their darkness and which, once
+   resolved (``resolved_target_px``), hold exactly one bright dot of the
+   marker's proportions (``target_dot_ratio``). It must be the only one in the
+   frame (no prediction) or within ``target_gate_px`` (prediction): two
+   candidates leave the target missing. A marker overlapped by another bright
+   blob of feature size (a cue in front of it) is reported missing.
+6. **Cues.** Bright blobs not more elongated than ``max_aspect``, filled like a
+   disc (``min_fill``–``max_fill``), not cut by the frame (or region) edge. With predictions: optimal assignment (Hungarian)
    of blobs to predictions within each cue's gate (``cue_gates_px`` or
    ``gate_px``); a blob within ``gate_px`` of two predictions, one of which got no
    blob, could be either cue and is given to neither. Without predictions the cues
    lie along the link in a known order, so M blobs are accepted only if they are
    the *only* chain among the candidates: ordered along their principal axis, none
    farther than ``chain_perpendicular`` × length from it, consecutive gaps at least
-   ``chain_min_gap`` × length, radii within ``chain_size_ratio``; the tip end is
+   ``chain_min_gap`` × length, radii within ``chain_size_ratio``, contrasts
+   within ``chain_peak_ratio`` of each other and of the brightest candidate; the tip end is
    the one along ``tip_direction_uv``. Otherwise all cues are reported missing.
 
 Missing features are NaN. Perspective: the centroid of a sphere's image is not
@@ -106,6 +112,7 @@ class DetectorConfig:
     chain_perpendicular: float = 0.15  # geometric association: largest distance from the chain axis / length
     chain_min_gap: float = 0.2  # geometric association: smallest gap between consecutive cues / length
     chain_size_ratio: float = 1.5  # geometric association: largest ratio of cue radii
+    chain_peak_ratio: float = 2.5  # geometric association: largest ratio of cue contrasts (the cues are alike)
     max_chain_candidates: int = 10  # geometric association: blobs of largest flux considered
 
 
@@ -574,10 +581,19 @@ def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: Det
     if len(markers) != 1:
         return -1, dots
     chosen = markers[0]
-    box = _grow(blobs[chosen].box, config.margin_px)
-    size = 4.0 * blobs[chosen].radius_px  # an occluder is a feature-sized blob, not a bright stretch of background
+    marker = blobs[chosen]
+    box = _grow(marker.box, config.margin_px)
+    size = 4.0 * marker.radius_px  # an occluder is a feature-sized blob, not a bright stretch of background
+    # A bright fleck inside the marker smaller than its dot is part of its picture (a split dot), and a faint
+    # one beside it is the wall's texture: neither is a cue in front of it.
     occluded = any(
-        b.polarity > 0 and j not in dots and b.radius_px <= size and boxes_overlap(b.box, box) for j, b in enumerate(blobs)
+        b.polarity > 0
+        and j not in dots
+        and b.radius_px <= size
+        and b.peak >= 0.5 * marker.peak
+        and boxes_overlap(b.box, box)
+        and not (_contains(marker.box, b.box) and b.radius_px <= 0.8 * marker.radius_px)
+        for j, b in enumerate(blobs)
     )
     return (-1 if occluded else chosen), dots
 
@@ -612,13 +628,18 @@ def _chain(blobs: tuple[Blob, ...], candidates: list[int], n_cues: int, config: 
     """Blob index per cue in link order if exactly one chain of n_cues blobs fits; else all −1."""
     if n_cues == 0:
         return []
-    top = sorted(candidates, key=lambda i: -blobs[i].flux)[: config.max_chain_candidates]
+    if not candidates:
+        return [-1] * n_cues
+    brightest = max(blobs[i].peak for i in candidates)  # the cues are bright alike: faint texture specks are not cues
+    bright = [i for i in candidates if blobs[i].peak >= brightest / config.chain_peak_ratio]
+    top = sorted(bright, key=lambda i: -blobs[i].flux)[: config.max_chain_candidates]
     tip = np.asarray(config.tip_direction_uv, dtype=float)
     chains = []
     for combo in itertools.combinations(top, n_cues):
         uv = np.array([blobs[i].uv for i in combo])
         radii = np.array([blobs[i].radius_px for i in combo])
-        if radii.max() > config.chain_size_ratio * radii.min():
+        peaks = np.array([blobs[i].peak for i in combo])
+        if radii.max() > config.chain_size_ratio * radii.min() or peaks.max() > config.chain_peak_ratio * peaks.min():
             continue
         centred = uv - uv.mean(axis=0)
         axis = np.linalg.svd(centred, full_matrices=False)[2][0] if n_cues > 1 else tip

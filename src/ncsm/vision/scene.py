@@ -184,16 +184,20 @@ def _paint_disc(tex: Float32, row: float, col: float, radius: float, value: floa
 def _paint_decals(rng: np.random.Generator, tex: Float32, count: int, origin_rc: tuple[float, float] | None) -> None:
     """Distractors: bright discs, dark spots, rings of the wrong proportions, dark and bright bars (in texels).
 
-    None lands within KEEPOUT_M of ``origin_rc`` (B's texel), if given.
+    None lands within KEEPOUT_M of ``origin_rc`` (B's texel), if given, and none overlaps another (two
+    overlapping decals can make a second marker: a bright disc on a dark spot).
     """
     rows, cols = tex.shape
     keep = KEEPOUT_M / TEXEL_M
-    placed = 0
-    while placed < count:
+    placed: list[tuple[float, float, float]] = []  # (row, col, reach) of each decal: they do not overlap
+    while len(placed) < count:
         r, c = rng.uniform(0, rows), rng.uniform(0, cols)
-        kind = placed % 5
+        kind = len(placed) % 5
         size = rng.uniform(0.01, 0.05) / TEXEL_M
-        if origin_rc is not None and math.hypot(r - origin_rc[0], c - origin_rc[1]) < keep + 2.0 * size:
+        reach = size * (10.0 if kind >= 3 else 1.0)  # a bar is up to 10 sizes long
+        if origin_rc is not None and math.hypot(r - origin_rc[0], c - origin_rc[1]) < keep + 2.0 * reach:
+            continue
+        if any(math.hypot(r - pr, c - pc) < 1.5 * (reach + preach) for pr, pc, preach in placed):
             continue
         if kind == 0:  # a bright disc (a lamp, a sticker): round and bright like a cue, of its own size
             _paint_disc(tex, r, c, size, 0.95)
@@ -208,7 +212,7 @@ def _paint_decals(rng: np.random.Generator, tex: Float32, count: int, origin_rc:
             box = cv2.boxPoints(((c, r), (length, 0.4 * size), angle))
             cv2.fillConvexPoly(tex, np.round(box * 16).astype(np.int32), float(0.08 if kind == 3 else 0.92),
                                cv2.LINE_AA, 4)
-        placed += 1
+        placed.append((r, c, reach))
 
 
 def _wall_texture(rng: np.random.Generator, target_height_m: float) -> Float32:
