@@ -13,8 +13,9 @@
   wall at B).
 
 Every random choice of a scene comes from its own stream, ``scene_rng(seed)``:
-the third child of the run's ``SeedSequence`` (``ncsm.sim.seed_streams`` spawns
-the first two), so adding a scene shifts no other draw; same seed, same scene.
+child 5 of the run's ``SeedSequence`` (0 and 1: ``ncsm.sim.seed_streams``, 2: the
+sensor faults, 3: slip bursts, 4: terrain), so adding a scene shifts no other
+draw; same seed, same scene.
 
 Geometry: the wall is the MuJoCo model's (``ncsm.plant.mjcf.WALL_HALF_SIZE``):
 its face passes through B with outward normal n; wall coordinates (a1, a2) m
@@ -118,8 +119,9 @@ class Scene:
 
 
 def scene_rng(seed: int) -> np.random.Generator:
-    """The scene's own stream: child 2 of the run's SeedSequence (children 0 and 1 are ``seed_streams``')."""
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2,)))
+    """The scene's own stream: child 5 of the run's SeedSequence (children 0–4 are the model, vision, faults,
+    slip and terrain streams)."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(5,)))
 
 
 def build_scene(target_height_m: float, seed: int) -> Scene:
