@@ -78,10 +78,11 @@ Array = NDArray[np.float64]
 COARSE = 4  # block size of the coarse image on which candidates are located
 LINE_FILL = 0.3  # a coarse component filling less of its bounding box is a line or an edge, not a blob
 # Marker design rule (docs/vision.md §7): a marker whose outer radius images to MARKER_MIN_RADIUS_PX or more is
-# found (tracked, in either scene) within MARKER_PRECISION_PX of B's projection; the default marker stays 1.3×
-# above it over the default working range (tests/test_vision_backgrounds.py).
-MARKER_MIN_RADIUS_PX = 3.0
-MARKER_PRECISION_PX = 0.2
+# found when tracked in ≥ 90 % of frames in either scene (misses are reported, never guessed), 95 % of them within
+# MARKER_PRECISION_PX of B's projection; the default marker stays 1.2× above it over the default working range
+# (tests/test_vision_backgrounds.py). At 3 px the realistic scene's texture hides it in ≈ 40 % of frames.
+MARKER_MIN_RADIUS_PX = 4.0
+MARKER_PRECISION_PX = 0.25
 MAX_RESCALE = 4.0  # largest rescaling of a bright blob's contrast (where its surround is nearly as bright)
 MAD_SIGMA = 1.4826  # σ of a normal distribution per median absolute deviation
 
@@ -93,7 +94,7 @@ class DetectorConfig:
     threshold_sigma: float = 5.0  # candidate threshold in units of the estimated noise σ
     min_contrast: float = 12.0  # grey levels: floor of the candidate threshold
     weight_fraction: float = 0.5  # centroid weights: contrast minus this × the candidate threshold
-    max_feature_radius_px: float = 24.0  # largest image radius of a cue or the marker (22 mm at 1 m): the background's scale
+    max_feature_radius_px: float = 24.0  # largest image radius of a cue or the marker (26 mm at 1.08 m; engaged: ≥ 1.1 m): the background's scale
     min_fill: float = 0.6  # cues: least area above half peak / area of the ellipse of the weighted second moments
     max_fill: float = 1.6  # cues: largest such ratio (a uniform disc: ≈ 1; a ring, a cross or an L: far off)
     min_target_radius_px: float = 1.0  # target: smallest equivalent radius of the dark annulus

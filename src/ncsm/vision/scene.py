@@ -284,6 +284,8 @@ class SceneRenderer:
         uu, vv = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
         r2 = (uu - cam.principal_px[0]) ** 2 + (vv - cam.principal_px[1]) ** 2
         self._vignette = (1.0 - scene.vignetting * r2 / r2.max()).astype(np.float32)
+        self._last_key: bytes = b""  # B_K and normal_K of the last background drawn
+        self._last: Float32 = np.zeros((0, 0), np.float32)
 
     def response(self, t: float) -> Float32:
         """Per-pixel gain (H, W) at time t (s): the exposure drift times the vignetting."""
@@ -293,7 +295,17 @@ class SceneRenderer:
         """Radiance (H, W) float32, grey levels at unit exposure, of wall, floor and room seen by the camera.
 
         B_K (3,) and normal_K (3,) the target and the wall's outward normal in K (the cart stands on z_K = 0).
+        The result is read-only: while the cart stands (the same B_K and normal_K to the bit) it is the last
+        one again, not drawn anew.
         """
+        key = np.concatenate([np.asarray(B_K, dtype=float).ravel(), np.asarray(normal_K, dtype=float).ravel()]).tobytes()
+        if key != self._last_key:
+            self._last_key, self._last = key, self._draw(B_K, normal_K)
+            self._last.setflags(write=False)
+        return self._last
+
+    def _draw(self, B_K: NDArray, normal_K: NDArray) -> Float32:
+        """``background`` drawn."""
         n, t1, t2 = target_frame(normal_K)
         o = self._cam.p_KO
         B = np.asarray(B_K, dtype=float)
