@@ -89,9 +89,10 @@ def test_a_standing_cart_sees_the_same_background_without_redrawing_it():
     B_K = np.array([2.5, 0.1, 0.42])
     first = view.background(B_K, NORMAL)
     assert view.background(B_K.copy(), NORMAL.copy()) is first and not first.flags.writeable
-    moved = view.background(B_K + [0.0, 1e-3, 0.0], NORMAL)
+    side = B_K + np.array([0.0, 1e-3, 0.0])
+    moved = view.background(side, NORMAL)
     assert moved is not first and np.abs(moved - first).max() > 1.0  # 1 mm sideways at 2.5 m: the texture moves
-    np.testing.assert_array_equal(moved, SceneRenderer(SMALL, scene).background(B_K + [0.0, 1e-3, 0.0], NORMAL))
+    np.testing.assert_array_equal(moved, SceneRenderer(SMALL, scene).background(side, NORMAL))
 
 
 def test_cue_touching_a_bright_edge_is_found():
