@@ -5,6 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ncsm.sensors.camera import project, to_camera_frame
 from ncsm.vision import (
@@ -18,6 +20,7 @@ from ncsm.vision import (
     sphere_half_angle,
     sphere_half_angle_from_size,
 )
+from ncsm.vision.detect import _union_boxes
 from test_vision_scenes import CAMS, LIMITS, V, cues_at, random_target, sphere_image_centre
 
 NORMAL = np.array([-1.0, 0.0, 0.0])
@@ -237,6 +240,28 @@ def test_occluded_target_is_reported_missing():
     assert np.isnan(d.target_uv).all()
 
 
+def test_cue_beside_the_target_hides_it_only_while_it_would_bias_it():
+    """A cue whose image passes beside the marker's (the raised arm near B at the closest approach): within the
+    refinement margin its light would pull the marker's centroid (by 0.58 px at a 2 px gap, measured with the
+    occlusion test off), so the marker is reported missing; 6 px or more apart, it is found as without the cue."""
+    rng = np.random.default_rng(18)
+    cam = CAMS[0]
+    B_K, n_K = random_target(rng)
+    ray = (B_K - cam.p_KO) / np.linalg.norm(B_K - cam.p_KO)
+    side = np.cross(ray, cam.R_KC[:, 1])
+    tuv, _ = project(cam, B_K)
+    alone = detect(frame(cam, np.zeros((0, 3)), B_K, n_K), 0, np.zeros((0, 2)), tuv).target_uv
+    marker_px = cam.focal_px * V.target_radius / to_camera_frame(cam, B_K)[2]
+    cue_px = cam.focal_px * V.cue_radius / 1.2
+    errors = {}
+    for gap_px in (1.0, 2.0, 3.0, 6.0, 8.0, 10.0):
+        cue = cam.p_KO + 1.2 * ray + (marker_px + cue_px + gap_px) * 1.2 / cam.focal_px * side
+        d = detect(frame(cam, cue[None, :], B_K, n_K), 1, project(cam, cue)[0][None, :], tuv)
+        errors[gap_px] = np.linalg.norm(d.target_uv - alone)
+    assert all(np.isnan(errors[g]) for g in (1.0, 2.0, 3.0)), errors
+    assert all(errors[g] < 0.01 for g in (6.0, 8.0, 10.0)), errors  # measured 0 (missing up to 4 px, exact from 5)
+
+
 def test_cue_cut_by_the_frame_edge_is_missing():
     cam = CAMS[0]
     edge = cam.p_KO + 1.2 * (cam.R_KC[:, 2] + (639.5 / cam.focal_px) * cam.R_KC[:, 0])
@@ -340,3 +365,24 @@ def test_non_uniform_background_wall_ground_and_link():
         d = detect(image, 3, pred_cues, pred_target)
         np.testing.assert_allclose(d.cues_uv, uv, atol=0.05)  # measured 0.02 px at most
         np.testing.assert_allclose(d.target_uv, tuv, atol=0.05)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 58), st.integers(0, 43), st.integers(1, 20), st.integers(1, 20)),
+                min_size=1, max_size=40))
+def test_search_regions_are_the_connected_unions_of_their_boxes(raw):
+    """``_union_boxes`` (box graph) equals labelling the boxes' pixels 4-connected, bounding boxes and order
+    included, repeated until the boxes are disjoint (its definition)."""
+    W, H = 60, 45
+    boxes = [(x, y, min(x + w, W), min(y + h, H)) for x, y, w, h in raw]
+    expected = list(boxes)
+    while len(expected) > 1:
+        mask = np.zeros((H, W), np.uint8)
+        for x0, y0, x1, y1 in expected:
+            mask[y0:y1, x0:x1] = 1
+        n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=4)
+        merged = [(int(x), int(y), int(x + w), int(y + h)) for x, y, w, h, _ in stats[1:n]]
+        done, expected = len(merged) == len(expected), merged
+        if done:
+            break
+    assert _union_boxes(boxes, W, H) == expected

@@ -79,8 +79,9 @@ COARSE = 4  # block size of the coarse image on which candidates are located
 LINE_FILL = 0.3  # a coarse component filling less of its bounding box is a line or an edge, not a blob
 # Marker design rule (docs/vision.md §7): a marker whose outer radius images to MARKER_MIN_RADIUS_PX or more is
 # found when tracked in ≥ 90 % of frames in either scene (misses are reported, never guessed), 95 % of them within
-# MARKER_PRECISION_PX of B's projection; the default marker stays 1.2× above it over the default working range
-# (tests/test_vision_backgrounds.py). At 3 px the realistic scene's texture hides it in ≈ 40 % of frames.
+# MARKER_PRECISION_PX of B's projection. The default marker (22 mm) meets it over the default working range, with no
+# margin at its far corner (tests/test_vision_backgrounds.py); at 3 px the realistic scene's texture hides it in ≈ 40 %
+# of frames, and a larger marker is hidden longer by the raised arm's cues passing beside it at the closest approach.
 MARKER_MIN_RADIUS_PX = 4.0
 MARKER_PRECISION_PX = 0.25
 MAX_RESCALE = 4.0  # largest rescaling of a bright blob's contrast (where its surround is nearly as bright)
@@ -94,7 +95,7 @@ class DetectorConfig:
     threshold_sigma: float = 5.0  # candidate threshold in units of the estimated noise σ
     min_contrast: float = 12.0  # grey levels: floor of the candidate threshold
     weight_fraction: float = 0.5  # centroid weights: contrast minus this × the candidate threshold
-    max_feature_radius_px: float = 24.0  # largest cue or marker image radius (26 mm at 1.08 m): the background's scale
+    max_feature_radius_px: float = 24.0  # largest cue or marker image radius (22 mm at 0.92 m): the background's scale
     min_fill: float = 0.6  # cues: least area above half peak / area of the ellipse of the weighted second moments
     max_fill: float = 1.6  # cues: largest such ratio (a uniform disc: ≈ 1; a ring, a cross or an L: far off)
     min_target_radius_px: float = 1.0  # target: smallest equivalent radius of the dark annulus
@@ -356,17 +357,52 @@ def _blob_boxes(mask: NDArray[np.uint8], contrast: NDArray[np.float32], k: int, 
 
 
 def _union_boxes(boxes: list[Box], W: int, H: int) -> list[Box]:
-    """Disjoint boxes covering ``boxes``: bounding boxes of the connected unions, until none overlap (fast for many)."""
+    """Disjoint boxes covering ``boxes``: the bounding boxes of their 4-connected unions, again until none
+    overlap, in the raster order of each union's first pixel (as labelling the boxes' pixels would give).
+
+    Two boxes' pixels are 4-connected when they overlap along one axis and overlap or abut along the other;
+    the unions are the connected components of that graph (the boxes lie inside the W × H frame).
+    """
     while len(boxes) > 1:
-        mask = np.zeros((H, W), np.uint8)
-        for x0, y0, x1, y1 in boxes:
-            mask[y0:y1, x0:x1] = 1
-        n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=4)
-        merged = [(int(x), int(y), int(x + w), int(y + h)) for x, y, w, h, _ in stats[1:n]]
-        if len(merged) == len(boxes):
+        b = np.array(boxes)
+        x0, y0, x1, y1 = (b[:, i] for i in range(4))
+        cols = (x0[:, None] < x1[None, :]) & (x0[None, :] < x1[:, None])
+        rows = (y0[:, None] < y1[None, :]) & (y0[None, :] < y1[:, None])
+        cols_touch = (x0[:, None] <= x1[None, :]) & (x0[None, :] <= x1[:, None])
+        rows_touch = (y0[:, None] <= y1[None, :]) & (y0[None, :] <= y1[:, None])
+        n, label = _components((cols & rows_touch) | (rows & cols_touch))
+        # Raster order of the unions' first pixels: a union's is that of its earliest box (by top row, then left).
+        raster = label[np.lexsort((x0, y0))]
+        rank = np.empty(n, int)
+        rank[raster[np.sort(np.unique(raster, return_index=True)[1])]] = np.arange(n)
+        lo, hi = np.full((n, 2), W + H), np.full((n, 2), -1)
+        np.minimum.at(lo, rank[label], b[:, :2])
+        np.maximum.at(hi, rank[label], b[:, 2:])
+        merged = [(int(a), int(c), int(d), int(e)) for (a, c), (d, e) in zip(lo, hi, strict=True)]
+        if n == len(boxes):
             return merged
         boxes = merged
     return boxes
+
+
+def _components(adjacent: NDArray[np.bool_]) -> tuple[int, NDArray[np.int64]]:
+    """Number of connected components of the graph with symmetric adjacency matrix ``adjacent`` (n, n), and each
+    node's component (0 … n−1, by smallest node), by union–find over its edges."""
+    parent = list(range(len(adjacent)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, j in zip(*np.nonzero(np.triu(adjacent, 1)), strict=True):
+        ri, rj = root(int(i)), root(int(j))
+        if ri != rj:
+            parent[max(ri, rj)] = min(ri, rj)
+    roots = np.array([root(i) for i in range(len(parent))])
+    uniq, label = np.unique(roots, return_inverse=True)
+    return len(uniq), label
 
 
 def _windows(shape: tuple[int, ...], cues: Array, gates: Array, target: Array, config: DetectorConfig) -> list[Box]:
