@@ -17,11 +17,14 @@ from scipy.ndimage import label
 
 from ncsm.geometry import world_to_cart
 from ncsm.kinematics import arm_points
+from ncsm.plant import make_terrain
+from ncsm.plant.mjcf import HIDDEN_GROUP, scene_assets
 from ncsm.plant.mujoco_plant import MujocoPlant  # sets MUJOCO_GL before MuJoCo is imported
 from ncsm.scenario import Camera, Scenario
 from ncsm.sensors.camera import CameraModel, project
+from ncsm.vision import detect
 
-pytest.importorskip("mujoco", reason="MuJoCo is not installed (pip install mujoco==4.0.1)")
+mujoco = pytest.importorskip("mujoco", reason="MuJoCo is not installed (pip install mujoco==4.0.1)")
 
 SC = Scenario()
 CUE_UNOCCLUDED = (0, 2)  # cue 1 sits below the rod (perpendicular −0.02 m): the rod hides part of it from above
@@ -119,3 +122,34 @@ def test_principal_point_and_image_axes():
             np.testing.assert_allclose(bright_centroid(plant.render_grey(i), uv), uv, atol=0.3)
     finally:
         plant.close()
+
+
+@pytest.mark.parametrize("terrain_m", [0.0, 0.01])
+def test_realistic_scene_renders_and_its_contact_wall_is_b_plane(terrain_m):
+    """The realistic scene in MuJoCo (flat, and on a height field): the wall's face is textured (its grey varies
+    far more than the uniform wall's), the detector finds B and the cues where the cameras project them, and
+    the wall's contact box (not drawn) has its face through B as in the uniform scene."""
+    sc = replace(SC, vision=replace(SC.vision, scene="realistic"), plant=replace(SC.plant, terrain_amplitude_m=terrain_m))
+    th = math.radians(30.0)
+    plant = MujocoPlant(sc, 1e-3, sc.start_pose, th, terrain=make_terrain(sc))
+    flat = MujocoPlant(SC, 1e-3, SC.start_pose, th)
+    cues_K = arm_points(th, sc.arm.pivot, sc.arm.cues)
+    B_K = plant.to_body(sc.target.B, np.zeros(3))[0]
+    model = mujoco.MjModel.from_xml_string(plant.xml, scene_assets(sc))
+    wall = model.geom("wall")
+    n = np.asarray(sc.target.normal, dtype=float) / np.linalg.norm(sc.target.normal)
+    np.testing.assert_allclose(model.geom_pos[wall.id] + n * model.geom_size[wall.id][2], sc.target.B, atol=1e-12)
+    assert model.geom_group[wall.id] == HIDDEN_GROUP  # not drawn: the textured plane through B is
+    for i, cam in enumerate(sc.cameras):
+        grey, plain = plant.render_grey(i, link=False), flat.render_grey(i, link=False)
+        cam_model = CameraModel.from_config(cam)
+        uv_B = project(cam_model, B_K)[0]
+        u, v = (round(float(c)) for c in uv_B)
+        patch = (slice(v - 120, v - 40), slice(u - 200, u + 200))  # wall above B, clear of marker and cues
+        assert grey[patch].std() > 3.0 * plain[patch].std() + 1.0
+        d = detect(grey, len(cues_K), project(cam_model, cues_K)[0] + 0.5, uv_B + 1.0)
+        np.testing.assert_allclose(d.target_uv, uv_B, atol=0.5)
+        found = np.isfinite(d.cues_uv).all(axis=1)
+        assert found[list(CUE_UNOCCLUDED)].all()
+    plant.close()
+    flat.close()
