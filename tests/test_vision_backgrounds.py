@@ -127,18 +127,19 @@ def test_cue_against_a_texture_is_found():
     assert max(errors) < 0.2, errors  # measured 0.02–0.18 px (uniform surround: ≈ 0.01 px)
 
 
-@pytest.mark.parametrize("scene", ["uniform", "realistic"])
-def test_small_marker_is_found_at_the_documented_precision(scene):
-    """A marker of MARKER_MIN_RADIUS_PX (image of its outer radius) on the wall, tracked (prediction 2 px off),
-    in 6 scenes × 4 placements: found in ≥ 90 % of the frames, 95 % of those within MARKER_PRECISION_PX, none
-    misplaced (> 1 px)."""
+@pytest.mark.parametrize(("scene", "radius_px"), [("uniform", 3.0), ("uniform", MARKER_MIN_RADIUS_PX),
+                                                  ("realistic", MARKER_MIN_RADIUS_PX)])
+def test_small_marker_is_found_at_the_documented_precision(scene, radius_px):
+    """A small marker (``radius_px``: the image of its outer radius) on the wall, tracked (prediction 2 px off), in
+    6 realistic scenes × 4 placements or the uniform one: found in ≥ 90 % of the frames, 95 % of those within
+    MARKER_PRECISION_PX, none misplaced (> 1 px). The uniform scene holds it at 3 px already."""
     cam = CameraModel.from_config(SC.cameras[0])
     errors = []
     for seed in range(6) if scene == "realistic" else range(1):
         view = SceneRenderer(cam, build_scene(0.42, seed)) if scene == "realistic" else None
         for k, (dx, dy) in enumerate(itertools.product((2.5, 3.5), (-0.4, 0.4))):
             B_K = np.array([dx, dy, 0.42])
-            radius = MARKER_MIN_RADIUS_PX * np.linalg.norm(B_K - cam.p_KO) / cam.focal_px  # m, so the image is 4 px
+            radius = radius_px * np.linalg.norm(B_K - cam.p_KO) / cam.focal_px  # m, so the image is radius_px
             background = None if view is None else view.background(B_K, NORMAL)
             image = frame(cam, np.zeros((0, 3)), background, B_K, seed=k, target_radius=radius)
             d = detect(image, 0, None, project(cam, B_K)[0] + 2.0)
