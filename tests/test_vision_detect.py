@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -10,8 +12,10 @@ from hypothesis import strategies as st
 
 from ncsm.sensors.camera import project, to_camera_frame
 from ncsm.vision import (
+    DEFAULT_CONFIG,
     Exposure,
     VisionError,
+    chain_span_radii,
     correct_sphere_offsets,
     detect,
     draw_detections,
@@ -21,9 +25,10 @@ from ncsm.vision import (
     sphere_half_angle_from_size,
 )
 from ncsm.vision.detect import _union_boxes
-from test_vision_scenes import CAMS, LIMITS, V, cues_at, random_target, sphere_image_centre
+from test_vision_scenes import CAMS, LIMITS, SC, V, cues_at, random_target, sphere_image_centre
 
 NORMAL = np.array([-1.0, 0.0, 0.0])
+ARM_CONFIG = replace(DEFAULT_CONFIG, chain_max_span_radii=chain_span_radii(SC.arm.cues, V.cue_radius))  # as the imager
 
 
 def frame(cam, cues_K, B_K=None, normal_K=NORMAL, noise=0.0, rng=None) -> np.ndarray:
@@ -329,12 +334,26 @@ def test_chain_association_is_never_wrong_over_the_joint_range():
     for theta3_deg in range(-20, 51, 5):
         P = cues_at(np.radians(theta3_deg))
         for cam in CAMS:
-            d = detect(frame(cam, P, noise=V.pixel_noise, rng=rng), 3)
+            d = detect(frame(cam, P, noise=V.pixel_noise, rng=rng), 3, config=ARM_CONFIG)
             error = np.linalg.norm(d.cues_uv - project(cam, P)[0], axis=1)
             if theta3_deg >= 15:
                 assert np.all(error < 0.06)
             else:
                 assert np.all(np.isnan(error) | (error < 0.06)) and (np.isnan(error).all() or np.isfinite(error).all())
+
+
+def test_a_chain_longer_than_the_arm_is_not_the_cues():
+    """Three bright discs in a line, alike and spaced like a chain but 3.5× the arm's cue span (wall decals far
+    apart): any chain without the arm's bound, and none with it (``chain_span_radii``, 24.4 cue radii)."""
+    cam = CAMS[0]
+    centre = cam.p_KO + 1.5 * cam.R_KC[:, 2]
+    step = 3.5 * 0.065 * (cam.R_KC[:, 0] + 0.3 * cam.R_KC[:, 1])  # the default cues are 0.13 m apart end to end
+    P = centre + np.outer([-1.0, 0.1, 1.0], step)
+    image = frame(cam, P, noise=V.pixel_noise)
+    assert np.isfinite(detect(image, 3).cues_uv).all()
+    assert np.isnan(detect(image, 3, config=ARM_CONFIG).cues_uv).all()
+    P = centre + np.outer([-1.0, 0.1, 1.0], step / 3.5)  # the arm's own span: found
+    assert np.isfinite(detect(frame(cam, P, noise=V.pixel_noise), 3, config=ARM_CONFIG).cues_uv).all()
 
 
 def test_non_uniform_background_wall_ground_and_link():

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -96,14 +96,16 @@ def make_imager(scenario: Scenario, plant: Plant, rng: np.random.Generator) -> I
     frames come from the plant's own cameras when it has them (MuJoCo), else from ncsm's renderer."""
     if scenario.vision.mode == "ideal":
         return IdealImager(scenario.cameras, scenario.vision, rng)
-    from ncsm.vision import RenderedImager, build_scene  # OpenCV only when asked for
+    from ncsm.vision import DEFAULT_CONFIG, RenderedImager, build_scene, chain_span_radii  # OpenCV only when asked for
 
     render = getattr(plant, "render_grey", None)
     # The arm's rod is left out of MuJoCo's frames, as ncsm's renderer draws only cues and marker: the
     # default cue below the rod is partly hidden by it from the mast cameras (docs/mujoco.md).
     source = None if render is None else (lambda k: render(k, link=False))
     scene = None if scenario.vision.scene == "uniform" else build_scene(float(scenario.target.B[2]), scenario.run.seed)
-    return RenderedImager(scenario.cameras, scenario.vision, rng, frame_source=source, scene=scene)
+    # The detector knows the cues' design (their layout on the link and size), as a robot's vision would.
+    config = replace(DEFAULT_CONFIG, chain_max_span_radii=chain_span_radii(scenario.arm.cues, scenario.vision.cue_radius))
+    return RenderedImager(scenario.cameras, scenario.vision, rng, config, frame_source=source, scene=scene)
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:

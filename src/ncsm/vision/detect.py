@@ -51,7 +51,8 @@ Steps (image coordinates (u, v) = (column, row) in px, integers at pixel centres
    the *only* chain among the candidates: ordered along their principal axis, none
    farther than ``chain_perpendicular`` × length from it, consecutive gaps at least
    ``chain_min_gap`` × length, radii within ``chain_size_ratio``, contrasts
-   within ``chain_peak_ratio`` of each other and of the brightest candidate; the tip end is
+   within ``chain_peak_ratio`` of each other and of the brightest candidate, the
+   chain no longer than ``chain_max_span_radii`` mean cue radii; the tip end is
    the one along ``tip_direction_uv``. Otherwise all cues are reported missing.
 
 Missing features are NaN. Perspective: the centroid of a sphere's image is not
@@ -63,6 +64,7 @@ centres given the silhouette half-angle (``sphere_half_angle`` from a distance,
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass, replace
 
 import cv2
@@ -115,10 +117,23 @@ class DetectorConfig:
     chain_min_gap: float = 0.2  # geometric association: smallest gap between consecutive cues / length
     chain_size_ratio: float = 1.5  # geometric association: largest ratio of cue radii
     chain_peak_ratio: float = 2.5  # geometric association: largest ratio of cue contrasts (the cues are alike)
+    # Geometric association: largest chain length / mean cue image radius (``chain_span_radii`` of the arm's cue
+    # layout; the default, none, accepts any): three wall decals far apart are not the arm's cues.
+    chain_max_span_radii: float = math.inf
     max_chain_candidates: int = 10  # geometric association: blobs of largest flux considered
 
 
 DEFAULT_CONFIG = DetectorConfig()
+CHAIN_SPAN_SLACK = 1.5  # ``chain_span_radii``: perspective (the cues' depths differ) and blur on the cues' radii
+
+
+def chain_span_radii(cues_L: ArrayLike, cue_radius: float) -> float:
+    """The largest image length of the cue chain in mean cue image radii, for cues at ``cues_L`` (M, 3) m in the
+    link frame of radius ``cue_radius`` m: their largest distance apart / radius (the image of a length at the
+    cues' depth is at most that of the same length facing the camera), times CHAIN_SPAN_SLACK."""
+    p = np.asarray(cues_L, dtype=float).reshape(-1, 3)
+    span = float(np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1).max())
+    return CHAIN_SPAN_SLACK * span / cue_radius
 
 
 @dataclass(frozen=True)
@@ -685,6 +700,7 @@ def _chain(blobs: tuple[Blob, ...], candidates: list[int], n_cues: int, config: 
         length = along[order[-1]] - along[order[0]]
         if n_cues > 1 and (
             length <= 0.0
+            or length > config.chain_max_span_radii * radii.mean()
             or np.abs(perp).max() > config.chain_perpendicular * length
             or np.diff(along[order]).min() < config.chain_min_gap * length
         ):
