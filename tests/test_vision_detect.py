@@ -245,10 +245,10 @@ def test_occluded_target_is_reported_missing():
     assert np.isnan(d.target_uv).all()
 
 
-def test_cue_beside_the_target_hides_it_only_while_it_would_bias_it():
-    """A cue whose image passes beside the marker's (the raised arm near B at the closest approach): within the
-    refinement margin its light would pull the marker's centroid (by 0.58 px at a 2 px gap, measured with the
-    occlusion test off), so the marker is reported missing; 6 px or more apart, it is found as without the cue."""
+def test_cue_beside_the_target_is_guarded_off_until_it_touches():
+    """A cue whose image passes beside the marker's (the raised arm near B at the closest approach): its light is
+    kept out of the marker's weights and window background, so the marker is found, nearly as without the cue
+    (unguarded, a 2 px gap pulled it by 0.58 px); a cue whose disc touches the marker's hides it."""
     rng = np.random.default_rng(18)
     cam = CAMS[0]
     B_K, n_K = random_target(rng)
@@ -259,12 +259,13 @@ def test_cue_beside_the_target_hides_it_only_while_it_would_bias_it():
     marker_px = cam.focal_px * V.target_radius / to_camera_frame(cam, B_K)[2]
     cue_px = cam.focal_px * V.cue_radius / 1.2
     errors = {}
-    for gap_px in (1.0, 2.0, 3.0, 6.0, 8.0, 10.0):
+    for gap_px in (0.0, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 10.0):
         cue = cam.p_KO + 1.2 * ray + (marker_px + cue_px + gap_px) * 1.2 / cam.focal_px * side
         d = detect(frame(cam, cue[None, :], B_K, n_K), 1, project(cam, cue)[0][None, :], tuv)
         errors[gap_px] = np.linalg.norm(d.target_uv - alone)
-    assert all(np.isnan(errors[g]) for g in (1.0, 2.0, 3.0)), errors
-    assert all(errors[g] < 0.01 for g in (6.0, 8.0, 10.0)), errors  # measured 0 (missing up to 4 px, exact from 5)
+    assert np.isnan(errors[0.0]), errors
+    assert max(errors[g] for g in errors if g > 0.0) < 0.07, errors  # measured 0.064, 0.041, 0.012, 0.004, 0 … px
+    assert errors[10.0] < 1e-9, errors  # far enough for the window not to see it: the same pixels
 
 
 def test_cue_cut_by_the_frame_edge_is_missing():

@@ -73,7 +73,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
 
 from ncsm.sensors.camera import CameraModel, project, undistort_normalized
-from ncsm.vision.render import Box, VisionError, boxes_overlap, merge_boxes
+from ncsm.vision.render import Box, VisionError, merge_boxes
 
 Array = NDArray[np.float64]
 
@@ -466,8 +466,13 @@ def _find_blobs(grey: NDArray[np.uint8], region: Box, threshold: float, config: 
     diff = contrast[y0 - gy0 : y1 - gy0, x0 - gx0 : x1 - gx0]
     raw = grown[y0 - gy0 : y1 - gy0, x0 - gx0 : x1 - gx0]
     blobs = []
+    bright = None
     for polarity in (1, -1):
         n, labels, stats, _ = cv2.connectedComponentsWithStats((polarity * diff > threshold).astype(np.uint8), connectivity=8)
+        if polarity > 0:
+            bright = (n, labels, stats)
+        else:
+            labels = _guard_bright(labels, stats, n, *bright)
         h, w = labels.shape
         m = config.margin_px + 1
         for i in range(1, n):
@@ -485,6 +490,27 @@ def _find_blobs(grey: NDArray[np.uint8], region: Box, threshold: float, config: 
                     bx0, by0, bx1, by1 = blob.box
                     blobs.append(replace(blob, truncated=bx0 == x0 or by0 == y0 or bx1 == x1 or by1 == y1))
     return blobs
+
+
+GUARD = -2  # label of the pixels a dark blob's refinement ignores: the light of a bright blob beside it
+GUARD_PX = 2  # how far beyond a bright blob's thresholded pixels its blurred light still reaches
+
+
+def _guard_bright(dark: NDArray[np.int32], dark_stats: NDArray[np.int32], n_dark: int, n_bright: int,
+                  bright: NDArray[np.int32], bright_stats: NDArray[np.int32]) -> NDArray[np.int32]:
+    """The dark label map with the unlabelled pixels within GUARD_PX of a bright component labelled GUARD, except
+    for bright components inside a dark one's box (a marker's own bright centre): a cue beside the marker then
+    neither adds its light to the marker's weights nor sets its window's background."""
+    boxes = dark_stats[1:n_dark, :4]
+    outside = np.zeros(n_bright, bool)
+    for k in range(1, n_bright):
+        x, y, bw, bh = bright_stats[k, :4]
+        outside[k] = not np.any((boxes[:, 0] <= x) & (boxes[:, 1] <= y) & (x + bw <= boxes[:, 0] + boxes[:, 2])
+                                & (y + bh <= boxes[:, 1] + boxes[:, 3]))
+    if not outside.any():
+        return dark
+    near = cv2.dilate(outside[bright].astype(np.uint8), _structuring(2 * GUARD_PX + 1)) > 0
+    return np.where(near & (dark == 0), GUARD, dark).astype(np.int32)
 
 
 def _split(
@@ -511,7 +537,7 @@ def _split(
     return [(merged, k, level) for k in big]
 
 
-def _border(a: NDArray[np.float32]) -> NDArray[np.float32]:
+def _border(a: NDArray) -> NDArray:
     """The pixels on the edge of a 2-D window."""
     return np.concatenate([a[0], a[-1], a[1:-1, 0], a[1:-1, -1]])
 
@@ -540,7 +566,8 @@ def _refine(
     wx0, wy0, wx1, wy1 = max(bx - m, 0), max(by - m, 0), min(ex + m, w), min(ey + m, h)
     win = sub[wy0:wy1, wx0:wx1]
     lab = labels[wy0:wy1, wx0:wx1]
-    contrast = polarity * (win - np.median(_border(win)))
+    edge = _border(win)[_border(lab) != GUARD]
+    contrast = polarity * (win - np.median(edge if edge.size else _border(win)))
     own = (lab == label) | (lab == 0)
     if polarity > 0:
         # A uniformly bright cue over an uneven surround (an edge, a texture): its coverage of a pixel is
@@ -634,16 +661,16 @@ def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: Det
         return -1, dots
     chosen = markers[0]
     marker = blobs[chosen]
-    box = _grow(marker.box, config.margin_px)
     size = 4.0 * marker.radius_px  # an occluder is a feature-sized blob, not a bright stretch of background
     # A bright fleck inside the marker smaller than its dot is part of its picture (a split dot), and a faint
-    # one beside it is the wall's texture: neither is a cue in front of it.
+    # one beside it is the wall's texture: neither is a cue in front of it. A cue hides the marker when their
+    # discs (half-peak radii) come within GUARD_PX: farther, its light is guarded off (``_guard_bright``).
     occluded = any(
         b.polarity > 0
         and j not in dots
         and b.radius_px <= size
         and b.peak >= 0.5 * marker.peak
-        and boxes_overlap(b.box, box)
+        and np.linalg.norm(b.uv - marker.uv) < marker.radius_px + b.radius_px + GUARD_PX
         and not (_contains(marker.box, b.box) and b.radius_px <= 0.8 * marker.radius_px)
         for j, b in enumerate(blobs)
     )
