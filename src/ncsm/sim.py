@@ -139,12 +139,15 @@ class _TickRecorder:
         self.n += k
 
     def add(self, t: float, obs: np.ndarray, wheel_rates: tuple[float, float], theta3_ref: float) -> None:
-        row = self.window(1)[0]
+        """One row: the time (s), the observation, the arm reference (rad) and the wheel-rate commands (rad/s)."""
+        if self.n == len(self._rows):
+            self.window(1)
+        row = self._rows[self.n]
         row[TICK_T] = t
         row[TICK_OBS:TICK_OBS + OBS_SIZE] = obs
         row[TICK_REF] = theta3_ref
-        row[TICK_WHEEL_RATES:TICK_WHEEL_RATES + 2] = wheel_rates
-        self.commit(1)
+        row[TICK_WHEEL_RATES], row[TICK_WHEEL_RATES + 1] = wheel_rates
+        self.n += 1
 
     def columns(self, start: int = 0) -> dict[str, np.ndarray]:
         """The rows from ``start`` on, as SimResult's columns (views)."""
@@ -212,65 +215,72 @@ class Simulation:
     def next_call(self) -> ControllerInput | None:
         """Advance the plant to the next controller call and return (t, encoders, newly delivered samples);
         None once the time limit has been handled. Raises PlantDivergedError if the physics blew up."""
-        vision, ce = self.vision, self._control_every
+        vision, plant, ce, dt = self.vision, self.plant, self._control_every, self.dt
         while True:
             if self._processed:
                 if self.step >= self.n_steps:
                     return None
                 self._advance_window()
             self._processed = True
-            t = self.step * self.dt
-            obs = self._obs = self.plant.observe()
-            if vision.next_capture_step == self.step:
-                vision.capture(self.step, obs[OBS_POSE], obs[OBS_WHEEL_ANGLES], obs[OBS_THETA3])
+            step = self.step
+            t = step * dt
+            obs = self._obs = plant.observe()
+            if vision.next_capture_step == step:
+                vision.capture(step, obs[OBS_POSE], obs[OBS_WHEEL_ANGLES], obs[OBS_THETA3])
                 if self._on_frame is not None:
                     self._on_frame(t, self.imager)
-            delivered = vision.deliver(self.step)
-            self._tick = self.step % ce == 0
+            delivered = vision.deliver(step)
+            tick = self._tick = step % ce == 0
             cmd = self.cmd
             if cmd is not None and not delivered and t < cmd.hold_until:  # the controller's promise (Command)
-                if self._tick:  # what the controller would send at this tick
+                if tick:  # what the controller would send at this tick
                     q, v, t_ref = self._ref = cmd.reference(t)
                     if cmd.wheels is not None:
                         self._rates = cmd.rates(t, self._encoders(t, obs))
                     self._recorder.add(t, obs, self._rates, q + v * (t - t_ref))
                 continue
-            if self._tick or delivered or cmd is None:
-                self.samples.extend(delivered)
+            if tick or delivered or cmd is None:
+                if delivered:
+                    self.samples.extend(delivered)
                 return t, self._encoders(t, obs), delivered
 
     def _encoders(self, t: float, obs: np.ndarray) -> Encoders:
         """The joint encoders' readings now (whole counts under ``[faults] encoder_counts``)."""
-        wheels, theta3 = obs[OBS_WHEEL_ANGLES], float(obs[OBS_THETA3])
-        if self.faults is not None:
-            wheels, theta3 = self.faults.read(np.array(wheels)), float(self.faults.read(theta3))
-        return Encoders(t=t, wheel_angles=wheels, theta3=theta3)
+        if self.faults is None:
+            return Encoders(t, obs[OBS_WHEEL_ANGLES], float(obs[OBS_THETA3]))
+        wheels, theta3 = self.faults.read(np.array(obs[OBS_WHEEL_ANGLES])), float(self.faults.read(float(obs[OBS_THETA3])))
+        return Encoders(t, wheels, theta3)
 
     def _advance_window(self) -> None:
         """Advance the plant to the next step with an event: the next control tick, frame, delivery or the time
         limit; while the command holds, its ticks are run inside the plant (``Plant.advance``) up to the end
         of the hold."""
-        step, ce, dt, cmd = self.step, self._control_every, self.dt, self.cmd
+        step, ce, dt, cmd, n_steps = self.step, self._control_every, self.dt, self.cmd, self.n_steps
         assert cmd is not None
         end = (step // ce + 1) * ce  # the next tick
-        holding = step * dt < cmd.hold_until
+        hold_until = cmd.hold_until
+        holding = step * dt < hold_until
         if holding:  # the first tick at or after the hold's end
-            end = self.n_steps if math.isinf(cmd.hold_until) else max(end, ce * math.ceil(cmd.hold_until / (ce * dt)))
-            while end - ce > step and (end - ce) * dt >= cmd.hold_until:
+            end = n_steps if math.isinf(hold_until) else max(end, ce * math.ceil(hold_until / (ce * dt)))
+            while end - ce > step and (end - ce) * dt >= hold_until:
                 end -= ce
-            while end < self.n_steps and end * dt < cmd.hold_until:
+            while end < n_steps and end * dt < hold_until:
                 end += ce
-        target = min(end, self.vision.next_event_step, self.n_steps)
-        n_ticks = (target - 1) // ce - step // ce if holding else 0  # ticks strictly inside the window
-        rows = self._recorder.window(n_ticks) if n_ticks else None
+        target = min(end, self.vision.next_event_step, n_steps)
         self.step = target
-        if not self.plant.advance(target - step, self._rates, *self._ref, plan=cmd.plan if holding else None,
-                                  every=ce if holding else 0, ticks=rows, wheels=cmd.wheels if holding else None,
-                                  encoder_resolution=self._encoder_resolution):
+        if not holding:
+            ok = self.plant.advance(target - step, self._rates, *self._ref, encoder_resolution=self._encoder_resolution)
+            rows = None
+        else:
+            n_ticks = (target - 1) // ce - step // ce  # ticks strictly inside the window
+            rows = self._recorder.window(n_ticks) if n_ticks else None
+            ok = self.plant.advance(target - step, self._rates, *self._ref, plan=cmd.plan, every=ce, ticks=rows,
+                                    wheels=cmd.wheels, encoder_resolution=self._encoder_resolution)
+        if not ok:
             raise PlantDivergedError(f"plant diverged before t = {self.t:.3f} s: its state is non-finite, beyond "
                                      f"{DIVERGED_M:g} m, or the physics engine found it unstable")
         if rows is not None:
-            self._recorder.commit(n_ticks)
+            self._recorder.commit(len(rows))
             last = rows[-1]
             if cmd.plan is not None:
                 self._ref = (float(last[TICK_REF]), float(last[TICK_RATE_REF]), float(last[TICK_T]))

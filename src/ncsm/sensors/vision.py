@@ -152,32 +152,32 @@ class IdealImager:
     def measure(self, cues_K: np.ndarray, B_K: np.ndarray, normal_K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         J, M = self._cams.shape[0], len(cues_K)
         z, u = self._draws.take(2 * J * (M + 1), J * (M + 1))  # noise, then dropout draws, per camera and point
-        out = _measure(self._cams, cues_K, B_K, z, u, self._noise, self._dropout)
-        return out[:, :M], out[:, M]
+        return _measure(self._cams, cues_K, B_K, z, u, self._noise, self._dropout)
 
 
 @kernel
 def _measure(cams: np.ndarray, cues_K: np.ndarray, B_K: np.ndarray, z: np.ndarray, u: np.ndarray, sigma: float,
-             dropout: float) -> np.ndarray:
+             dropout: float) -> tuple[np.ndarray, np.ndarray]:
     """``IdealImager.measure`` with its draws given (z: 2 standard normals, u: 1 uniform per camera and
-    point): the images (J, M + 1, 2) of the cues and then B, σ·z added, NaN where not seen or dropped."""
+    point, the cues' and then B's): the cues' images (J, M, 2) and B's (J, 2), σ·z added, NaN where not
+    seen or dropped (two contiguous arrays: the gate and the estimator read them at every frame)."""
     J, M = cams.shape[0], cues_K.shape[0]
     P = np.empty((M + 1, 3))
     P[:M], P[M] = cues_K, B_K
     uv, seen = _image(cams, P)
-    return _corrupt(uv, seen, z.reshape(J, M + 1, 2), u.reshape(J, M + 1), sigma, dropout)
+    out = _corrupt(uv, seen, z.reshape(J, M + 1, 2), u.reshape(J, M + 1), sigma, dropout)
+    return out[:, :M].copy(), out[:, M].copy()
 
 
 @kernel
 def _scene(pose: np.ndarray, theta3: float, pivot: np.ndarray, cues_L: np.ndarray, B_W: np.ndarray,
-           normal_W: np.ndarray) -> np.ndarray:
-    """What the cameras see, in K, as rows (M + 2, 3): the cue centres, B and the surface normal."""
+           normal_W: np.ndarray, out: np.ndarray) -> None:
+    """What the cameras see, in K, into the rows of ``out`` (M + 2, 3): the cue centres, B and the surface
+    normal (m; in place: this runs at every frame)."""
     M = cues_L.shape[0]
-    out = np.empty((M + 2, 3))
     out[:M] = link_points(theta3, pivot, cues_L)
     out[M] = world_to_cart_point(pose[0], pose[1], pose[2], B_W)
     out[M + 1] = world_to_cart_point(0.0, 0.0, pose[2], normal_W)
-    return out
 
 
 BodyFrame = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -203,6 +203,9 @@ class VisionSensor:
         self._frame = 0
         self.next_capture_step = 0  # the physics step of the next frame: the first step at or after k/rate_hz
         self._queue: deque[tuple[int, VisualSample]] = deque()
+        # The scene of the frame being taken (``_scene`` fills it): its rows as the imager reads them.
+        self._scene = np.empty((len(self._cues_L) + 2, 3))
+        self._scene_rows = (self._scene[:-2], self._scene[-2], self._scene[-1])
 
     @property
     def next_event_step(self) -> int:
@@ -211,27 +214,31 @@ class VisionSensor:
 
     def capture(self, step: int, pose: np.ndarray, wheel_angles: np.ndarray, theta3: float) -> None:
         """Take the frame of physics step ``step`` from the true state (the planar pose (3,); on uneven ground
-        the cart's tilt follows from it) and queue it."""
-        t = step * self._dt
+        the cart's tilt follows from it) and queue it. The sample keeps ``wheel_angles`` (the encoders' true
+        wheel angles, rad) as given: the caller must not alter that array afterwards."""
+        dt = self._dt
+        t = step * dt
         self._frame += 1
-        self.next_capture_step = math.ceil(self._frame * self._frame_period / self._dt - 1e-9)
+        self.next_capture_step = math.ceil(self._frame * self._frame_period / dt - 1e-9)
         faults = self._faults
         if faults is not None:
             faults.before_frame(t, self._imager)
             if faults.drops_frame():
                 return
-        scene = _scene(pose, float(theta3), self._pivot, self._cues_L, self._target_W, self._normal_W)
+        theta3 = float(theta3)
+        scene = self._scene
+        _scene(pose, theta3, self._pivot, self._cues_L, self._target_W, self._normal_W, scene)
         if self._body is not None:
             scene[-2], scene[-1] = self._body(self._target_W, self._normal_W)
-        cues_uv, target_uv = self._imager.measure(scene[:-2], scene[-2], scene[-1])
-        wheels = np.array(wheel_angles, dtype=float)  # a copy
+        cues_uv, target_uv = self._imager.measure(*self._scene_rows)
+        wheels = wheel_angles  # kept as given (the loop's fresh observation: no one alters it)
         arrives = step + self._latency_steps
         if faults is not None:
             cues_uv, target_uv = faults.corrupt(t, cues_uv, target_uv)
-            wheels, theta3 = faults.read(wheels), faults.read(float(theta3))
+            wheels, theta3 = faults.read(wheels), faults.read(theta3)
             arrives = faults.delivery_step(step, self._latency_steps)
         # Positional: a frame is made 30 times a simulated second (t_taken, t_delivered, cues, B, encoders, sees).
-        sample = VisualSample(t, t + (arrives - step) * self._dt, cues_uv, target_uv, Encoders(t, wheels, float(theta3)),
+        sample = VisualSample(t, t + (arrives - step) * dt, cues_uv, target_uv, Encoders(t, wheels, float(theta3)),
                               sees(target_uv))
         self._queue.append((arrives, sample))
 
