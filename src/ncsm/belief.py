@@ -10,7 +10,7 @@ learns where B is only from images.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -28,6 +28,11 @@ class NominalArm:
     length: float  # m
     limits: tuple[float, float]  # rad
     cues_L: np.ndarray  # (M, 3) m, link frame
+    _pivot_xz: tuple[float, float] = field(init=False, repr=False, compare=False)  # the pivot's x, z as floats
+
+    def __post_init__(self) -> None:
+        # Plain floats for ``theta3_for_height`` and ``reach``, which run at every frame.
+        object.__setattr__(self, "_pivot_xz", (float(self.pivot[0]), float(self.pivot[2])))
 
     def tip(self, theta3: np.ndarray | float) -> np.ndarray:
         """Nominal tip position(s) in K (..., 3)."""
@@ -39,14 +44,14 @@ class NominalArm:
 
     def theta3_for_height(self, z: float) -> float:
         """Nominal θ3 (rad) whose tip is at height z (m) in K, clipped to the joint limits (inverse kinematics)."""
-        s = (z - self.pivot[2]) / self.length
+        s = (z - self._pivot_xz[1]) / self.length
         lo, hi = self.limits
         return min(max(math.asin(min(max(s, -1.0), 1.0)), lo), hi)
 
     def reach(self, z: float) -> float:
         """x (m, in K) of the nominal tip when it is at height z (m): the arm plane's reach there (the x of
         ``tip``, pivot + length·cos θ3, in closed form: the strategies ask at every frame)."""
-        return float(self.pivot[0]) + math.cos(self.theta3_for_height(z)) * self.length
+        return self._pivot_xz[0] + math.cos(self.theta3_for_height(z)) * self.length
 
 
 @dataclass(frozen=True)

@@ -122,6 +122,17 @@ def _inverse(P: np.ndarray, J: np.ndarray, e: np.ndarray) -> np.ndarray:
     return -lstsq(matmul(P, J), matvec(P, e))
 
 
+@kernel
+def _normal_inverse(b_uv: np.ndarray, closest: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """``_inverse`` on the trace normals (``_trace_normals``) of the stacked e = B − closest (2·n_cam,), px:
+    ``ServoTrace.direction`` in one call."""
+    n = b_uv.shape[0]
+    e = np.empty(2 * n)
+    for c in range(n):
+        e[2 * c], e[2 * c + 1] = b_uv[c, 0] - closest[c, 0], b_uv[c, 1] - closest[c, 1]
+    return _inverse(_trace_normals(b_uv, closest), J, e)
+
+
 def trace_normals(view: BaseView) -> np.ndarray:
     """P (n_cam, 2·n_cam) of the trace normals: n_c the unit vector from the closest trace point to B, so
     n_c·(B − closest) = |δ_c|, the distance across the trace."""
@@ -148,12 +159,14 @@ class ServoTrace:
         self.reduction = reduction
 
     def error_px(self, view: BaseView) -> float:
-        return max(abs(d) for d in view.delta.tolist())
+        return max(map(abs, view.delta.tolist()))
 
     def projection(self, view: BaseView) -> np.ndarray:
         return trace_normals(view) if self.reduction == "normal" else np.eye(view.b_uv.size)
 
     def direction(self, view: BaseView) -> np.ndarray:
+        if self.reduction == "normal":
+            return _normal_inverse(view.b_uv, view.closest, view.J)
         return _inverse(self.projection(view), view.J, (view.b_uv - view.closest).ravel())
 
 
@@ -195,7 +208,7 @@ class CircularArc:
     uses_rows = False
 
     def error_px(self, view: BaseView) -> float:
-        return max(abs(d) for d in view.delta.tolist())
+        return max(map(abs, view.delta.tolist()))
 
     def projection(self, view: BaseView) -> np.ndarray:
         return trace_normals(view)  # its error is δ; its direction does not use J
@@ -220,7 +233,8 @@ def make_strategy(name: str, reduction: str = "normal") -> BaseStrategy:
 
 def saturate(theta_dot: np.ndarray, r: float, b: float, speed: float, yaw_rate: float) -> np.ndarray:
     """Scale wheel rates (keeping their ratio, hence the path's curvature) so |v| ≤ speed, |ω| ≤ yaw_rate."""
-    v = 0.5 * r * (theta_dot[0] + theta_dot[1])
-    w = -(r / b) * (theta_dot[0] - theta_dot[1])
+    d1, d2 = theta_dot.tolist()  # plain floats: this runs at every frame of the approach
+    v = 0.5 * r * (d1 + d2)
+    w = -(r / b) * (d1 - d2)
     k = min(1.0, speed / max(abs(v), 1e-12), yaw_rate / max(abs(w), 1e-12))
-    return theta_dot * k if math.isfinite(k) else np.zeros(2)
+    return np.array([d1 * k, d2 * k]) if math.isfinite(k) else np.zeros(2)

@@ -159,25 +159,30 @@ def _row_point(T: Array, lo: float, hi: float, y: float) -> tuple[bool, float]:
 
 @kernel
 def _perceive(T: Array, Cs: Array, depth_ref: Array, reference: Array, x: Array, principal: Array, grid: Array,
-              with_rows: bool):
+              with_rows: bool) -> tuple[bool, Array]:
     """``CameraSpaceEstimator.perceive`` for traces T (J, 3, 2), fits Cs (J, 6) flattened to depths Z_r (J,)
     at ``reference`` and B's images x (J, 2) relative to the principal points (J, 2); the joint limits'
-    ``search_grid``."""
-    ok, p_KB = _locate(Cs, depth_ref, reference, x)
-    lo, hi = grid[0, 0], grid[-1, 0]
+    ``search_grid``. Its answers come packed in one array (3 + 6J,): p_KB, closest (J, 2), δ (J,), θ3 (J,),
+    the row points (J, 2) (one array to hand back to Python instead of five: this runs at every frame)."""
     J = T.shape[0]
-    closest = np.empty((J, 2))
-    row = np.full((J, 2), np.nan)
-    delta, theta = np.empty(J), np.empty(J)
+    out = np.empty(3 + 6 * J)
+    ok, p_KB = _locate(Cs, depth_ref, reference, x)
+    out[:3] = p_KB
+    lo, hi = grid[0, 0], grid[-1, 0]
+    c0, d0, t0, r0 = 3, 3 + 2 * J, 3 + 3 * J, 3 + 4 * J  # where closest, δ, θ3 and the row points start
+    out[r0:] = np.nan
     for j in range(J):
         Tj = T[j:j + 1]
-        delta[j], theta[j] = signed_distance(Tj, grid, x[j])
-        closest[j] = _tip_image(Tj, theta[j]) + principal[j]
+        delta, theta = signed_distance(Tj, grid, x[j])
+        out[d0 + j], out[t0 + j] = delta, theta
+        tip = _tip_image(Tj, theta)
+        out[c0 + 2 * j], out[c0 + 2 * j + 1] = tip[0] + principal[j, 0], tip[1] + principal[j, 1]
         if with_rows:
             found, th_row = _row_point(Tj, lo, hi, x[j, 1])
             if found:
-                row[j] = _tip_image(Tj, th_row) + principal[j]
-    return ok, p_KB, closest, delta, theta, row
+                tip = _tip_image(Tj, th_row)
+                out[r0 + 2 * j], out[r0 + 2 * j + 1] = tip[0] + principal[j, 0], tip[1] + principal[j, 1]
+    return ok, out
 
 
 @kernel
@@ -337,12 +342,13 @@ class CameraSpaceEstimator:
         ``with_rows``, the trace point on B's image row (n_cam, 2) px (NaN where the trace does not span
         it, or not asked for)."""
         assert self._traces is not None and self._C is not None
-        ok, p_KB, *traces = _perceive(self._traces, self._C, self._depth_ref, self._reference,
-                                      np.ascontiguousarray(b_uv - self._principal), self._principal, self._grid,
-                                      with_rows)
+        ok, out = _perceive(self._traces, self._C, self._depth_ref, self._reference,
+                            np.ascontiguousarray(b_uv - self._principal), self._principal, self._grid, with_rows)
         if not ok:
             raise EstimationError("the camera models do not triangulate B")
-        return p_KB, *traces
+        J = len(self._principal)
+        return out[:3], out[3:3 + 2 * J].reshape(J, 2), out[3 + 2 * J:3 + 3 * J], out[3 + 3 * J:3 + 4 * J], \
+            out[3 + 4 * J:].reshape(J, 2)
 
     def locate(self, b_uv: np.ndarray) -> np.ndarray:
         """B's position in K (m) from its image in every camera (px), through the flattened models.

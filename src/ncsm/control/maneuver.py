@@ -67,7 +67,7 @@ from ncsm.control.stopping import StopRule
 from ncsm.errors import EstimationError
 from ncsm.sensors.camera import camera_table
 from ncsm.sensors.vision import Encoders, VisualSample
-from ncsm.trajectory import Quintic, WheelPlan
+from ncsm.trajectory import Quintic, WheelPlan, quintic_at
 
 MAX_RESWEEPS = 2  # sweeps after a camera moved before the maneuver gives up ("aborted")
 
@@ -112,10 +112,11 @@ class CSMManeuver:
         for s in samples:
             s, cameras = ctx.gate.filter(s, lambda s=s: ctx.b_jump(s))
             gated.append(s)
-            moved += [f"{ctx.belief.camera_names[j]} at {since:.2f} s" for j, since in cameras]
-            if self.recovers:
-                for j, _ in cameras:
-                    ctx.est.forget(j)  # its samples describe the camera before it moved
+            if cameras:
+                moved += [f"{ctx.belief.camera_names[j]} at {since:.2f} s" for j, since in cameras]
+                if self.recovers:
+                    for j, _ in cameras:
+                        ctx.est.forget(j)  # its samples describe the camera before it moved
             ctx.est.add(s)
             if s.sees_target:
                 ctx.latest = s
@@ -170,10 +171,11 @@ class CSMManeuver:
 
     def _command(self, t: float, rates: np.ndarray | tuple[float, float], status: str | None = None,
                  message: str = "", wheels: WheelPlan | None = None) -> Command:
-        plan = self.ctx.arm_plan
-        q, v, _ = plan.evaluate(t)
-        return Command(t, (float(rates[0]), float(rates[1])), q, v, status=status, phase=self.phase.label,
-                       plan=plan, hold_until=self.phase.hold_until(self.ctx, t), message=message, wheels=wheels)
+        plan, phase = self.ctx.arm_plan, self.phase
+        q, v, _ = quintic_at(plan.coefficients, t)  # ``plan.evaluate``
+        # Positional (t, wheel_rates, θ3_ref, θ̇3_ref, status, phase, plan, hold_until, message, wheels): one a call.
+        return Command(t, (float(rates[0]), float(rates[1])), q, v, status, phase.label, plan,
+                       phase.hold_until(self.ctx, t), message, wheels)
 
     def estimates(self) -> dict:
         """The current C estimates (n_cam, 6) and the camera-space error log (lists, appended to as the

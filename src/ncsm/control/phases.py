@@ -96,7 +96,7 @@ class FrameAverage:
     def max_std(self) -> float:
         """The largest sample standard deviation (ddof 1) over the image coordinates, px (needs n ≥ 2)."""
         assert self._m2 is not None and self.n >= 2
-        return math.sqrt(float(self._m2.max()) / (self.n - 1))
+        return math.sqrt(max(self._m2.ravel().tolist()) / (self.n - 1))  # (plain floats: at every frame)
 
     @property
     def standard_error(self) -> float:
@@ -250,7 +250,8 @@ class Context:
 
     def compensated_target(self, sample: VisualSample, enc: Encoders) -> np.ndarray:
         """B's image now, from a sample taken ``latency`` ago and the wheel turns since (first order in J)."""
-        d1, d2 = (enc.wheel_angles - sample.encoders.wheel_angles).tolist()
+        (w1, w2), (s1, s2) = enc.wheel_angles.tolist(), sample.encoders.wheel_angles.tolist()
+        d1, d2 = w1 - s1, w2 - s2
         if self.p_KB is None or (d1 == 0.0 and d2 == 0.0):
             return sample.target_uv
         m = self.motion
