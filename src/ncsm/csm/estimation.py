@@ -857,6 +857,47 @@ def _check_inputs(P: ArrayLike, x: ArrayLike, weights: ArrayLike | None) -> tupl
 
 
 _NO_SAMPLES = (np.zeros((0, 3)), np.zeros((0, 2)), np.zeros((0, 3)))
+TOL, MAX_PASSES = 1e-10, 100  # ``estimate``'s defaults: convergence of the flattening factors, passes
+
+
+@kernel
+def _checked_solve(M: Array, n_pos: int, lo: Array, hi: Array, axis: Array, has_axis: bool, flatten: bool,
+                   f0: float, reference: Array, tol: float, max_passes: int, P: Array, x: Array, W: Array, loss: int,
+                   f_scale: float, origin: Array):
+    """``_solve`` (cold) and its C uncentred from ``origin`` (``_uncentre``), judged identifiable: (status,
+    payload, C, condition, (Σ J_iᵀ W_i J_i)⁻¹, ``_solve``'s outputs); NOT_IDENTIFIABLE with the condition in
+    the payload beyond CONDITION_LIMIT. On failure only status and payload count."""
+    out = _solve(M, n_pos, lo, hi, axis, has_axis, flatten, f0, reference, tol, max_passes, P, x, W, loss, f_scale,
+                 np.zeros(4), False)
+    status, payload = out[0], out[1]
+    if status != OK:
+        return status, payload, np.zeros(6), math.inf, np.zeros((6, 6)), out
+    C, condition, inverse = _uncentre(out[2], out[3], out[4], origin)
+    if not condition <= CONDITION_LIMIT:
+        payload[0] = condition
+        return NOT_IDENTIFIABLE, payload, C, condition, inverse, out
+    return OK, payload, C, condition, inverse, out
+
+
+@kernel
+def flattened_cost(M: Array, n_pos: int, lo: Array, hi: Array, axis: Array, f0: float, reference: Array,
+                   origin: Array) -> tuple[int, Array, float]:
+    """Γ* of ``estimate_moments`` of the moments M (``Moments`` fields) on the branch of ``axis``, flattened
+    for the focal length f0 (px) toward ``reference`` (m, relative to ``origin``), at the default TOL and
+    MAX_PASSES: (status, payload, cost; NaN unless OK). ``estimate_focal``'s objective in one call (its
+    Brent search evaluates it a dozen times per camera)."""
+    empty3, empty2 = np.zeros((0, 3)), np.zeros((0, 2))
+    status, payload, _, _, _, out = _checked_solve(M, n_pos, lo, hi, axis, True, True, f0, reference, TOL,
+                                                   MAX_PASSES, empty3, empty2, empty3, 0, 1.0, origin)
+    if status != OK:
+        return status, payload, math.nan
+    return OK, payload, _moment_cost(M, out[4], out[2], out[8], out[9])
+
+
+def raise_for(status: int, payload: Array) -> None:
+    """Raise EstimationError with the reason a kernel's status gives (nothing when OK)."""
+    if status != OK:
+        raise EstimationError(_MESSAGES[status].format(*payload))
 
 
 def _run(mo: Moments, initial: ArrayLike | None, flatten: Flatten | None, tol: float, max_passes: int,
@@ -865,15 +906,10 @@ def _run(mo: Moments, initial: ArrayLike | None, flatten: Flatten | None, tol: f
     axis = np.zeros(3) if initial is None else _optical_axis(np.ascontiguousarray(initial, dtype=float))
     ref = np.zeros(3) if flatten is None else flatten.reference - mo.origin
     f0 = 1.0 if flatten is None else float(flatten.focal_px)
-    out = _solve(mo.M, mo.n_positive, mo.lo, mo.hi, axis, initial is not None, flatten is not None, f0, ref,
-                 float(tol), int(max_passes), *samples, _LOSS_CODES[loss], float(f_scale), np.zeros(4), False)
-    status, payload = out[0], out[1]
-    if status != OK:
-        raise EstimationError(_MESSAGES[status].format(*payload))
-    Cc, N6, c = out[2], out[3], out[4]
-    C, condition, inverse = _uncentre(Cc, N6, c, mo.origin)
-    if not condition <= CONDITION_LIMIT:
-        raise EstimationError(_MESSAGES[NOT_IDENTIFIABLE].format(condition))
+    status, payload, C, condition, inverse, out = _checked_solve(
+        mo.M, mo.n_positive, mo.lo, mo.hi, axis, initial is not None, flatten is not None, f0, ref, float(tol),
+        int(max_passes), *samples, _LOSS_CODES[loss], float(f_scale), mo.origin)
+    raise_for(status, payload)
     return C, condition, inverse, ref, out
 
 
@@ -897,8 +933,8 @@ def estimate(
     flatten: Flatten | None = None,
     loss: str = "linear",
     f_scale: float = 1.0,
-    tol: float = 1e-10,
-    max_passes: int = 100,
+    tol: float = TOL,
+    max_passes: int = MAX_PASSES,
 ) -> CSMFit:
     """Estimate C from samples (paper §3, Γ*; module docstring for the method).
 
@@ -936,7 +972,7 @@ def estimate(
 
 
 def estimate_moments(mo: Moments, initial: ArrayLike | None = None, flatten: Flatten | None = None,
-                     tol: float = 1e-10, max_passes: int = 100) -> CSMFit:
+                     tol: float = TOL, max_passes: int = MAX_PASSES) -> CSMFit:
     """``estimate`` (linear loss) from the samples' moments alone: O(1) in the number of samples.
 
     The controller's estimator keeps per-sample moments and calls this on their weighted sum. The

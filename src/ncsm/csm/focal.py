@@ -17,10 +17,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 from numpy.typing import ArrayLike
 from scipy.optimize import minimize_scalar
 
-from ncsm.csm.estimation import CSMFit, Flatten, Moments, estimate_moments
+from ncsm.csm.estimation import CSMFit, Flatten, Moments, _optical_axis, estimate_moments, flattened_cost, raise_for
 from ncsm.errors import EstimationError
 
 
@@ -55,9 +56,17 @@ def estimate_focal(
     def fit(f: float) -> CSMFit:
         return estimate_moments(samples, initial=initial, flatten=Flatten(focal_px=f, reference=reference))
 
-    res = minimize_scalar(lambda f: fit(f).cost, bounds=(lo, hi), method="bounded",
-                          options={"xatol": rel_tol * focal_guess})
-    c_lo, c_hi = fit(lo).cost, fit(hi).cost
+    ref = Flatten(focal_px=lo, reference=reference).reference - samples.origin  # (validated)
+    axis = _optical_axis(np.ascontiguousarray(initial, dtype=float))
+
+    def cost(f: float) -> float:  # ``fit(f).cost`` (f within the positive bounds), without the rest of the fit
+        status, payload, value = flattened_cost(samples.M, samples.n_positive, samples.lo, samples.hi, axis,
+                                                float(f), ref, samples.origin)
+        raise_for(status, payload)
+        return value
+
+    res = minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": rel_tol * focal_guess})
+    c_lo, c_hi = cost(lo), cost(hi)
     if not (min(c_lo, c_hi) > res.fun * (1 + 1e-6) + 1e-12 + samples.rounding):
         raise EstimationError(f"focal length not observable from these samples (cost {res.fun:.3g} at best, "
                               f"{c_lo:.3g} / {c_hi:.3g} at the bounds)")
