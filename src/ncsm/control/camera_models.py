@@ -22,8 +22,14 @@ from ncsm.csm import Moments, estimate_focal, initial_from_camera
 from ncsm.csm.estimation import (
     _MESSAGES,
     CONDITION_LIMIT,
+    N_MU,
     NOT_IDENTIFIABLE,
     OK,
+    W_XX,
+    W_YY,
+    WX_X,
+    WX_Y,
+    XWX,
     _depth_state,
     _optical_axis,
     _solve,
@@ -44,13 +50,29 @@ Array = NDArray[np.float64]
 
 WEIGHT_FLOOR = 1e-3  # every sample keeps at least this weight: far samples still pin the model's scale
 ROW_GRID = 64  # coarse points over the joint range when looking for the trace point on B's row
+# A stored row: the 40 distinct numbers of a unit-weight sample's moments (6, 10). With W = I the W_yy row
+# equals the W_xx row and the W_xy row is zero, exactly (``moments``): kept are the rows W_xx, (W x)_x,
+# (W x)_y and xᵀW x, so a refit streams two thirds of the memory (its weighted sum is the largest part).
+ROW_SIZE = 4 * N_MU
+_KEPT = (W_XX, WX_X, WX_Y, XWX)  # the moment rows a stored row holds, in order
+
+
+@kernel
+def _expand(row: Array) -> Array:
+    """The moments (6, 10) of a stored row (ROW_SIZE,) (a sum of unit-weight samples' rows)."""
+    M = np.zeros((6, N_MU))
+    for a in range(N_MU):
+        M[W_XX, a] = M[W_YY, a] = row[a]
+        M[WX_X, a], M[WX_Y, a], M[XWX, a] = row[N_MU + a], row[2 * N_MU + a], row[3 * N_MU + a]
+    return M
 
 
 @kernel
 def _add_sample(n: int, theta3: float, uv: Array, principal: Array, pivot: Array, cues_L: Array, theta3_all: Array,
                 Q: Array, counts: Array, lo: Array, hi: Array) -> int:
-    """Store a sample after the n rows held: per camera the unit-weight moments (6·10,) of its detected cues
-    and their count, in a row of Q (J, ·, 60) and counts (J, ·) for its θ3; the boxes [lo, hi] (J, 3) grow
+    """Store a sample after the n rows held: per camera the unit-weight moments of its detected cues (their
+    ROW_SIZE distinct numbers, ``_expand``) and their count, in a row of Q (J, ·, ROW_SIZE) and counts (J, ·)
+    for its θ3; the boxes [lo, hi] (J, 3) grow
     to hold them. uv (J, M, 2): the cue images (px), NaN where missed; positions relative to the pivot
     given (the moments' origin). Returns the rows held now.
 
@@ -78,7 +100,10 @@ def _add_sample(n: int, theta3: float, uv: Array, principal: Array, pivot: Array
         W = np.zeros((k, 3))
         W[:, 0] = 1.0
         W[:, 2] = 1.0
-        Q[j, row] += moments(Pj[:k], xj[:k], W).ravel()
+        Mj = moments(Pj[:k], xj[:k], W)
+        for r in range(4):
+            for a in range(N_MU):
+                Q[j, row, r * N_MU + a] += Mj[_KEPT[r], a]
     return row + 1
 
 
@@ -86,7 +111,7 @@ def _add_sample(n: int, theta3: float, uv: Array, principal: Array, pivot: Array
 def _refit(Q: Array, counts: Array, theta3: Array, n: int, theta3_terminal: float, width: float, lo: Array,
            hi: Array, origin: Array, f0: Array, reference: Array, pivot: Array, length: float, warm: bool,
            C: Array, depth_ref: Array, u: Array, axes: Array, traces: Array) -> tuple[Array, Array]:
-    """Every camera's flattened fit from its first n per-sample moments Q (J, ·, 60), weighted toward
+    """Every camera's flattened fit from its first n per-sample moments Q (J, ·, ROW_SIZE), weighted toward
     θ3_terminal (Gaussian of ``width`` rad, floor WEIGHT_FLOOR; uniform when NaN): ``estimate_moments``
     for J cameras in one call, warm-started (if ``warm``) from the flattening states in u (J, 4) and on
     the branches of ``axes`` (J, 3).
@@ -104,13 +129,13 @@ def _refit(Q: Array, counts: Array, theta3: Array, n: int, theta3_terminal: floa
     empty2, empty3 = np.zeros((0, 2)), np.zeros((0, 3))
     ref = reference - origin
     for j in range(J):
-        M = np.zeros(60)
+        M = np.zeros(ROW_SIZE)
         n_pos = 0
         for i in range(n):
             n_pos += counts[j, i]
-            for k in range(60):
+            for k in range(ROW_SIZE):
                 M[k] += w[i] * Q[j, i, k]
-        Mj = M.reshape(6, 10)
+        Mj = _expand(M)
         out = _solve(Mj, n_pos, lo[j], hi[j], axes[j], True, True, f0[j], ref, 1e-10, 100, empty3, empty2, empty3, 0,
                      1.0, u[j], warm)
         status[j] = out[0]
@@ -186,6 +211,13 @@ def _perceive(T: Array, Cs: Array, depth_ref: Array, reference: Array, x: Array,
 
 
 @kernel
+def _solve_joint(T: Array, grid: Array, x: Array) -> float:
+    """``closest``'s θ3 (rad) alone, for traces T (J, 3, 2) and B's images x (J, 2) relative to the principal
+    points (``CameraSpaceEstimator.solve_joint``: at every frame of the engagement)."""
+    return closest(T, grid, x)[0]
+
+
+@kernel
 def _tip_image(T: Array, theta3: float) -> Array:
     """The tip's model image (2,) at θ3 for one camera's trace T (1, 3, 2), relative to the principal point."""
     return T[0, 0] + T[0, 1] * math.cos(theta3) + T[0, 2] * math.sin(theta3)
@@ -227,7 +259,7 @@ class CameraSpaceEstimator:
         self._n = 0  # rows of per-sample moments held (one per distinct arm pose in a row)
         self._samples = 0
         self._theta3 = np.empty(256)
-        self._Q = np.empty((n_cam, 256, 60))  # per camera and sample: unit-weight moments
+        self._Q = np.empty((n_cam, 256, ROW_SIZE))  # per camera and sample: unit-weight moments (``_expand``)
         self._counts = np.empty((n_cam, 256), dtype=np.int64)  # detected cues
         self._lo = np.full((n_cam, 3), np.inf)
         self._hi = np.full((n_cam, 3), -np.inf)
@@ -284,7 +316,7 @@ class CameraSpaceEstimator:
     def _moments(self, c: int) -> Moments:
         """Camera c's samples with uniform weight."""
         n = self._n
-        return Moments(M=self._Q[c, :n].sum(axis=0).reshape(6, 10), n_positive=int(self._counts[c, :n].sum()),
+        return Moments(M=_expand(self._Q[c, :n].sum(axis=0)), n_positive=int(self._counts[c, :n].sum()),
                        lo=self._lo[c], hi=self._hi[c], origin=self._origin)
 
     def _reference_at(self, theta3_terminal: float | None) -> np.ndarray:
@@ -380,4 +412,4 @@ class CameraSpaceEstimator:
     def solve_joint(self, b_uv: np.ndarray) -> float:
         """θ3 that best puts the tip on B's image in all cameras (least squares over cameras)."""
         assert self._traces is not None
-        return float(closest(self._traces, self._grid, np.ascontiguousarray(b_uv - self._principal))[0])
+        return _solve_joint(self._traces, self._grid, np.ascontiguousarray(b_uv - self._principal))

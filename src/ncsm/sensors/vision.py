@@ -150,9 +150,21 @@ class IdealImager:
         return uv.reshape(J, *P.shape[:-1], 2), seen.reshape(J, *P.shape[:-1])
 
     def measure(self, cues_K: np.ndarray, B_K: np.ndarray, normal_K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        J, M = self._cams.shape[0], len(cues_K)
-        z, u = self._draws.take(2 * J * (M + 1), J * (M + 1))  # noise, then dropout draws, per camera and point
+        z, u = self._take(len(cues_K))
         return _measure(self._cams, cues_K, B_K, z, u, self._noise, self._dropout)
+
+    def measure_pose(self, pose: np.ndarray, theta3: float, pivot: np.ndarray, cues_L: np.ndarray,
+                     B_W: np.ndarray, normal_W: np.ndarray, scene: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``measure`` of the scene at a planar pose (``_scene``'s arguments, its rows filled into ``scene``):
+        both in one kernel call (``VisionSensor`` on flat ground, at every frame)."""
+        z, u = self._take(len(cues_L))
+        return _measure_pose(pose, theta3, pivot, cues_L, B_W, normal_W, scene, self._cams, z, u, self._noise,
+                             self._dropout)
+
+    def _take(self, n_cues: int) -> tuple[np.ndarray, np.ndarray]:
+        """A frame's draws: the noise, then the dropout draws, per camera and point (the cues, then B)."""
+        J = self._cams.shape[0]
+        return self._draws.take(2 * J * (n_cues + 1), J * (n_cues + 1))
 
 
 @kernel
@@ -178,6 +190,16 @@ def _scene(pose: np.ndarray, theta3: float, pivot: np.ndarray, cues_L: np.ndarra
     out[:M] = link_points(theta3, pivot, cues_L)
     out[M] = world_to_cart_point(pose[0], pose[1], pose[2], B_W)
     out[M + 1] = world_to_cart_point(0.0, 0.0, pose[2], normal_W)
+
+
+@kernel
+def _measure_pose(pose: np.ndarray, theta3: float, pivot: np.ndarray, cues_L: np.ndarray, B_W: np.ndarray,
+                  normal_W: np.ndarray, scene: np.ndarray, cams: np.ndarray, z: np.ndarray, u: np.ndarray,
+                  sigma: float, dropout: float) -> tuple[np.ndarray, np.ndarray]:
+    """``_scene`` into ``scene``, then ``_measure`` of it: ``IdealImager.measure_pose``."""
+    _scene(pose, theta3, pivot, cues_L, B_W, normal_W, scene)
+    M = cues_L.shape[0]
+    return _measure(cams, scene[:M], scene[M], z, u, sigma, dropout)
 
 
 BodyFrame = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -206,6 +228,8 @@ class VisionSensor:
         # The scene of the frame being taken (``_scene`` fills it): its rows as the imager reads them.
         self._scene = np.empty((len(self._cues_L) + 2, 3))
         self._scene_rows = (self._scene[:-2], self._scene[-2], self._scene[-1])
+        # The ideal imager on flat ground makes the scene and its images in one kernel call.
+        self._in_one_call = body is None and isinstance(imager, IdealImager)
 
     @property
     def next_event_step(self) -> int:
@@ -227,10 +251,14 @@ class VisionSensor:
                 return
         theta3 = float(theta3)
         scene = self._scene
-        _scene(pose, theta3, self._pivot, self._cues_L, self._target_W, self._normal_W, scene)
-        if self._body is not None:
-            scene[-2], scene[-1] = self._body(self._target_W, self._normal_W)
-        cues_uv, target_uv = self._imager.measure(*self._scene_rows)
+        if self._in_one_call:
+            cues_uv, target_uv = self._imager.measure_pose(pose, theta3, self._pivot, self._cues_L, self._target_W,
+                                                           self._normal_W, scene)
+        else:
+            _scene(pose, theta3, self._pivot, self._cues_L, self._target_W, self._normal_W, scene)
+            if self._body is not None:
+                scene[-2], scene[-1] = self._body(self._target_W, self._normal_W)
+            cues_uv, target_uv = self._imager.measure(*self._scene_rows)
         wheels = wheel_angles  # kept as given (the loop's fresh observation: no one alters it)
         arrives = step + self._latency_steps
         if faults is not None:
