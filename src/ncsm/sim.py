@@ -281,11 +281,11 @@ class Simulation:
                                      f"{DIVERGED_M:g} m, or the physics engine found it unstable")
         if rows is not None:
             self._recorder.commit(len(rows))
-            last = rows[-1]
+            last = rows[-1].tolist()  # plain floats
             if cmd.plan is not None:
-                self._ref = (float(last[TICK_REF]), float(last[TICK_RATE_REF]), float(last[TICK_T]))
+                self._ref = (last[TICK_REF], last[TICK_RATE_REF], last[TICK_T])
             if cmd.wheels is not None:
-                self._rates = (float(last[TICK_WHEEL_RATES]), float(last[TICK_WHEEL_RATES + 1]))
+                self._rates = (last[TICK_WHEEL_RATES], last[TICK_WHEEL_RATES + 1])
 
     def apply(self, cmd: Command) -> None:
         """The controller's answer to the last ``next_call``: held until the next call."""

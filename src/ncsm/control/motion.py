@@ -20,6 +20,7 @@ The midpoint makes a straight move exact and a turn in place by φ exact to
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 import numpy as np
@@ -92,7 +93,18 @@ class EstimatedMotion:
         self._normal += rows.T @ rows
         self._rhs += rows.T @ d
         # Solve once both directions are excited (condition of the 2×2 normal matrix).
-        if np.linalg.cond(self._normal) < 1e8:
+        if _condition(self._normal) < 1e8:
             alpha, beta = (float(v) for v in np.linalg.solve(self._normal, self._rhs))
             if alpha > 0.0 and beta > 0.0:  # else keep the last physical estimate (a bad pair of looks)
                 self._alpha, self._beta = alpha, beta
+
+
+def _condition(N: np.ndarray) -> float:
+    """The 2-norm condition number of a symmetric positive semi-definite 2×2 matrix N: the ratio of its
+    eigenvalues (its singular values), the smaller as det/larger (no cancellation); inf when singular. In
+    closed form: ``np.linalg.cond``'s SVD costs more than the rest of a look's learning."""
+    (a, b), (_, c) = N.tolist()
+    half, mid = 0.5 * (a - c), 0.5 * (a + c)
+    large = mid + math.hypot(half, b)
+    det = a * c - b * b
+    return large * large / det if det > 0.0 and large > 0.0 else math.inf
