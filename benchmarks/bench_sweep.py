@@ -1,7 +1,7 @@
 """Sweep throughput: maneuvers per second per core for each strategy, HEAD against a baseline commit; 1 → K workers.
 
-Run: ``.venv/bin/python benchmarks/bench_sweep.py [--baseline 87b16e9] [--cpu-trials 3] [--chunks 1]
-[--trials 100] [--workers 1 2] [--set control.base=arc]`` (prints the figures quoted in docs/sweep.md).
+Run: ``.venv/bin/python benchmarks/bench_sweep.py [--baseline 87b16e9] [--cpu-trials 3] [--chunks 1 |
+--interleave 2] [--trials 100] [--workers 1 2] [--set control.base=arc]`` (prints the figures quoted in docs/sweep.md).
 
 Per core: trials 0 … n−1 of the sweep (``--cpu-trials``, base seed 0) of each strategy, run one after
 another in fresh processes (``trial_cpu.py``), each timed by the process's CPU time
@@ -13,7 +13,10 @@ trials with that commit's code: a detached ``git worktree`` of it in a temporary
 the end), in a process of the same Python with ``PYTHONPATH`` on its ``src``. HEAD is the working tree
 of this checkout, run the same way. ``--chunks K`` splits the trials into K runs per checkout, taken in
 turn (HEAD, baseline, HEAD, …): this machine's speed drifts by up to 2× within minutes, and alternating
-gives both the same share of it, so their ratio holds even when the absolute rates do not.
+gives both the same share of it, so their ratio holds even when the absolute rates do not. ``--interleave R``
+takes them trial by trial instead (``measure_interleaved``: one process per checkout serving trials on
+request, each trial R times in each, the checkouts in turn, the least CPU time kept) and also prints the
+quartiles of the per-trial speed-ups: seconds apart instead of minutes, the drift barely separates them.
 
 Scaling: the sweep (``--trials``, the template with ``--set``) with 1 and with K local worker processes,
 each a fresh sweep into a temporary directory timed end to end (wall time, worker start-up and kernel
@@ -27,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -36,6 +40,8 @@ from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from ncsm.experiments.backends import open_backend
 from ncsm.experiments.runner import compile_kernels, run_sweep
@@ -103,6 +109,58 @@ def measure_in_turn(checkouts: dict[str, Path], scenario: str, trials: int, chun
     return results
 
 
+def measure_interleaved(checkouts: dict[str, Path], scenario: str, trials: int, repeats: int) -> dict[str, dict[str, Any]]:
+    """``measure_in_turn``'s results, taken trial by trial: one ``trial_cpu.py serve`` process per checkout, warmed
+    up on trial 0 of each strategy, then every trial of a strategy run ``repeats`` times in each, the checkouts
+    in turn (their order swapped each time); a trial's CPU time in a checkout is the least of its repeats. The
+    checkouts' runs of one trial lie seconds apart, so the machine's drift (minutes) falls on both alike, and
+    a repeat that met a slow moment is outvoted."""
+    procs = {}
+    for name, src in checkouts.items():
+        env = {**os.environ, "PYTHONPATH": str(src)}
+        cmd = [sys.executable, str(Path(__file__).with_name("trial_cpu.py")), scenario, "serve"]
+        procs[name] = subprocess.Popen(cmd, env=env, cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        results: dict[str, dict[str, Any]] = {}
+        for name, p in procs.items():
+            assert p.stdout is not None
+            where = json.loads(p.stdout.readline() or "null")
+            if where is None or Path(where["ncsm"]).resolve().parents[1] != checkouts[name].resolve():
+                sys.exit(f"bench_sweep: the process meant to run {checkouts[name]} imported {where}")
+            results[name] = {"ncsm": where["ncsm"], "warm_s": 0.0, "cpu_s": {}, "engaged": {}}
+
+        def run(name: str, base: str, i: int) -> tuple[float, bool] | None:
+            p = procs[name]
+            assert p.stdin is not None and p.stdout is not None
+            p.stdin.write(f"{base} {i}\n")
+            p.stdin.flush()
+            answer = json.loads(p.stdout.readline() or "null")
+            return None if answer is None else (float(answer[0]), bool(answer[1]))  # None: no such strategy
+
+        known = {}
+        for name in procs:
+            start = time.perf_counter()
+            known[name] = [base for base in STRATEGIES if run(name, base, 0) is not None]
+            results[name]["warm_s"] = time.perf_counter() - start
+        for base in STRATEGIES:
+            names = [name for name in procs if base in known[name]]
+            for i in range(trials):
+                best: dict[str, float] = {}
+                for k in range(repeats):
+                    for name in (names if (i + k) % 2 == 0 else names[::-1]):
+                        cpu, engaged = run(name, base, i)
+                        best[name] = min(best.get(name, math.inf), cpu)
+                        results[name]["engaged"].setdefault(base, [False] * trials)[i] = engaged
+                for name, cpu in best.items():
+                    results[name]["cpu_s"].setdefault(base, []).append(cpu)
+        return results
+    finally:
+        for p in procs.values():
+            if p.stdin is not None:
+                p.stdin.close()
+            p.wait()
+
+
 def print_rates(results: dict[str, dict[str, Any]], scenario: str, trials: int) -> None:
     """Maneuvers per CPU second of each strategy for each checkout, and the first's over each other's."""
     names = list(results)
@@ -120,6 +178,17 @@ def print_rates(results: dict[str, dict[str, Any]], scenario: str, trials: int) 
         engaged = ", ".join(f"{base} {sum(e)}/{trials}" for base, e in r["engaged"].items())
         print(f"  {n}: first run's warm-up (trial 0 of each strategy, untimed) {r['warm_s']:.1f} s wall; engaged: {engaged}")
     print("  (HEAD's warm-up loads its compiled kernels from the on-disk cache, or compiles them when it is cold)")
+
+
+def print_trial_ratios(results: dict[str, dict[str, Any]]) -> None:
+    """Per strategy, the quartiles of the per-trial ratios of the other checkouts' CPU time over the first's."""
+    names = list(results)
+    for n in names[1:]:
+        print(f"  per-trial {names[0]}/{n} speed-up, quartiles (25 / 50 / 75 %):")
+        for base, head in results[names[0]]["cpu_s"].items():
+            if base in results[n]["cpu_s"]:
+                q = np.percentile(np.array(results[n]["cpu_s"][base]) / np.array(head), [25, 50, 75])
+                print(f"    {base:17}{q[0]:6.2f}× {q[1]:6.2f}× {q[2]:6.2f}×")
 
 
 # ---------------------------------------------------------------- scaling: wall time of whole sweeps
@@ -176,6 +245,9 @@ def main() -> None:
     parser.add_argument("--baseline", metavar="COMMIT", help="also measure the per-core rates of this commit")
     parser.add_argument("--chunks", type=int, default=1,
                         help="runs per checkout for the per-core rates, taken in turn with the baseline (default 1)")
+    parser.add_argument("--interleave", type=int, metavar="R", default=0,
+                        help="per-core rates trial by trial instead of in chunks: each trial R times per checkout, "
+                             "the checkouts in turn, the least CPU time of each kept (measure_interleaved)")
     parser.add_argument("--trials", type=int, default=100, help="trials of the scaling sweeps (default 100; 0 skips)")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--set", dest="overrides", action="append", default=[], help="TABLE.KEY=VALUE for scaling")
@@ -188,8 +260,13 @@ def main() -> None:
             if args.baseline:
                 short, tree = stack.enter_context(worktree(args.baseline))
                 checkouts[short] = tree / "src"
-            results = measure_in_turn(checkouts, args.scenario, args.cpu_trials, args.chunks)
+            if args.interleave > 0:
+                results = measure_interleaved(checkouts, args.scenario, args.cpu_trials, args.interleave)
+            else:
+                results = measure_in_turn(checkouts, args.scenario, args.cpu_trials, args.chunks)
         print_rates(results, args.scenario, args.cpu_trials)
+        if args.interleave > 0:
+            print_trial_ratios(results)
     if args.trials > 0:
         scaling(load_spec(args.scenario, args.trials, None, args.overrides), args.workers)
 

@@ -2,7 +2,8 @@
 each checkout it compares (HEAD, a baseline commit) with ``PYTHONPATH`` on that checkout's ``src``.
 
 Run: ``python benchmarks/trial_cpu.py SCENARIO TRIALS [FIRST]`` (the sweep file, the trials per strategy,
-the first trial's index: 0 by default).
+the first trial's index: 0 by default), or ``python benchmarks/trial_cpu.py SCENARIO serve`` (trials on
+request: ``serve``).
 
 It imports only what every version of ncsm since the sweep runner has: ``load_spec``, ``trial_scenarios``,
 ``run_trial``, ``ScenarioError``; a strategy the version does not know (csm before it existed) is left out.
@@ -53,5 +54,29 @@ def trial_cpu_times(scenario: str, trials: int, first: int = 0) -> dict[str, Any
     return {"ncsm": ncsm.__file__, "warm_s": warm_s, "cpu_s": cpu, "engaged": engaged}
 
 
+def serve(scenario: str) -> None:
+    """Trials on request, for ``bench_sweep.py --interleave``: prints the file the ncsm measured came from (one
+    JSON line), then for each line ``STRATEGY INDEX`` read from stdin runs that trial of the sweep (base seed 0)
+    and prints its CPU time (s) and whether it engaged (one JSON line; null for a strategy the version lacks)."""
+    print(json.dumps({"ncsm": ncsm.__file__}), flush=True)
+    specs: dict[str, Any] = {}
+    for line in sys.stdin:
+        base, index = line.split()
+        i = int(index)
+        if base not in specs or specs[base].trials <= i:
+            try:
+                specs[base] = load_spec(scenario, max(i + 1, 1000), BASE_SEED, [f"control.base={base}"])
+            except ScenarioError:  # a strategy this version does not have
+                print("null", flush=True)
+                continue
+        sc = next(trial_scenarios(specs[base], [i]))[1]
+        t0 = time.process_time()
+        record = run_trial(sc)
+        print(json.dumps([time.process_time() - t0, bool(record["engaged"])]), flush=True)
+
+
 if __name__ == "__main__":
-    print(json.dumps(trial_cpu_times(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]) if len(sys.argv) > 3 else 0)))
+    if sys.argv[2] == "serve":
+        serve(sys.argv[1])
+    else:
+        print(json.dumps(trial_cpu_times(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]) if len(sys.argv) > 3 else 0)))
