@@ -22,8 +22,14 @@ from ncsm.csm import Moments, estimate_focal, initial_from_camera
 from ncsm.csm.estimation import (
     _MESSAGES,
     CONDITION_LIMIT,
+    N_MU,
     NOT_IDENTIFIABLE,
     OK,
+    W_XX,
+    W_YY,
+    WX_X,
+    WX_Y,
+    XWX,
     _depth_state,
     _optical_axis,
     _solve,
@@ -44,13 +50,29 @@ Array = NDArray[np.float64]
 
 WEIGHT_FLOOR = 1e-3  # every sample keeps at least this weight: far samples still pin the model's scale
 ROW_GRID = 64  # coarse points over the joint range when looking for the trace point on B's row
+# A stored row: the 40 distinct numbers of a unit-weight sample's moments (6, 10). With W = I the W_yy row
+# equals the W_xx row and the W_xy row is zero, exactly (``moments``): kept are the rows W_xx, (W x)_x,
+# (W x)_y and xᵀW x, so a refit streams two thirds of the memory (its weighted sum is the largest part).
+ROW_SIZE = 4 * N_MU
+_KEPT = (W_XX, WX_X, WX_Y, XWX)  # the moment rows a stored row holds, in order
+
+
+@kernel
+def _expand(row: Array) -> Array:
+    """The moments (6, 10) of a stored row (ROW_SIZE,) (a sum of unit-weight samples' rows)."""
+    M = np.zeros((6, N_MU))
+    for a in range(N_MU):
+        M[W_XX, a] = M[W_YY, a] = row[a]
+        M[WX_X, a], M[WX_Y, a], M[XWX, a] = row[N_MU + a], row[2 * N_MU + a], row[3 * N_MU + a]
+    return M
 
 
 @kernel
 def _add_sample(n: int, theta3: float, uv: Array, principal: Array, pivot: Array, cues_L: Array, theta3_all: Array,
                 Q: Array, counts: Array, lo: Array, hi: Array) -> int:
-    """Store a sample after the n rows held: per camera the unit-weight moments (6·10,) of its detected cues
-    and their count, in a row of Q (J, ·, 60) and counts (J, ·) for its θ3; the boxes [lo, hi] (J, 3) grow
+    """Store a sample after the n rows held: per camera the unit-weight moments of its detected cues (their
+    ROW_SIZE distinct numbers, ``_expand``) and their count, in a row of Q (J, ·, ROW_SIZE) and counts (J, ·)
+    for its θ3; the boxes [lo, hi] (J, 3) grow
     to hold them. uv (J, M, 2): the cue images (px), NaN where missed; positions relative to the pivot
     given (the moments' origin). Returns the rows held now.
 
@@ -78,7 +100,10 @@ def _add_sample(n: int, theta3: float, uv: Array, principal: Array, pivot: Array
         W = np.zeros((k, 3))
         W[:, 0] = 1.0
         W[:, 2] = 1.0
-        Q[j, row] += moments(Pj[:k], xj[:k], W).ravel()
+        Mj = moments(Pj[:k], xj[:k], W)
+        for r in range(4):
+            for a in range(N_MU):
+                Q[j, row, r * N_MU + a] += Mj[_KEPT[r], a]
     return row + 1
 
 
@@ -86,7 +111,7 @@ def _add_sample(n: int, theta3: float, uv: Array, principal: Array, pivot: Array
 def _refit(Q: Array, counts: Array, theta3: Array, n: int, theta3_terminal: float, width: float, lo: Array,
            hi: Array, origin: Array, f0: Array, reference: Array, pivot: Array, length: float, warm: bool,
            C: Array, depth_ref: Array, u: Array, axes: Array, traces: Array) -> tuple[Array, Array]:
-    """Every camera's flattened fit from its first n per-sample moments Q (J, ·, 60), weighted toward
+    """Every camera's flattened fit from its first n per-sample moments Q (J, ·, ROW_SIZE), weighted toward
     θ3_terminal (Gaussian of ``width`` rad, floor WEIGHT_FLOOR; uniform when NaN): ``estimate_moments``
     for J cameras in one call, warm-started (if ``warm``) from the flattening states in u (J, 4) and on
     the branches of ``axes`` (J, 3).
@@ -104,13 +129,13 @@ def _refit(Q: Array, counts: Array, theta3: Array, n: int, theta3_terminal: floa
     empty2, empty3 = np.zeros((0, 2)), np.zeros((0, 3))
     ref = reference - origin
     for j in range(J):
-        M = np.zeros(60)
+        M = np.zeros(ROW_SIZE)
         n_pos = 0
         for i in range(n):
             n_pos += counts[j, i]
-            for k in range(60):
+            for k in range(ROW_SIZE):
                 M[k] += w[i] * Q[j, i, k]
-        Mj = M.reshape(6, 10)
+        Mj = _expand(M)
         out = _solve(Mj, n_pos, lo[j], hi[j], axes[j], True, True, f0[j], ref, 1e-10, 100, empty3, empty2, empty3, 0,
                      1.0, u[j], warm)
         status[j] = out[0]
@@ -159,25 +184,37 @@ def _row_point(T: Array, lo: float, hi: float, y: float) -> tuple[bool, float]:
 
 @kernel
 def _perceive(T: Array, Cs: Array, depth_ref: Array, reference: Array, x: Array, principal: Array, grid: Array,
-              with_rows: bool):
+              with_rows: bool) -> tuple[bool, Array]:
     """``CameraSpaceEstimator.perceive`` for traces T (J, 3, 2), fits Cs (J, 6) flattened to depths Z_r (J,)
     at ``reference`` and B's images x (J, 2) relative to the principal points (J, 2); the joint limits'
-    ``search_grid``."""
-    ok, p_KB = _locate(Cs, depth_ref, reference, x)
-    lo, hi = grid[0, 0], grid[-1, 0]
+    ``search_grid``. Its answers come packed in one array (3 + 6J,): p_KB, closest (J, 2), δ (J,), θ3 (J,),
+    the row points (J, 2) (one array to hand back to Python instead of five: this runs at every frame)."""
     J = T.shape[0]
-    closest = np.empty((J, 2))
-    row = np.full((J, 2), np.nan)
-    delta, theta = np.empty(J), np.empty(J)
+    out = np.empty(3 + 6 * J)
+    ok, p_KB = _locate(Cs, depth_ref, reference, x)
+    out[:3] = p_KB
+    lo, hi = grid[0, 0], grid[-1, 0]
+    c0, d0, t0, r0 = 3, 3 + 2 * J, 3 + 3 * J, 3 + 4 * J  # where closest, δ, θ3 and the row points start
+    out[r0:] = np.nan
     for j in range(J):
         Tj = T[j:j + 1]
-        delta[j], theta[j] = signed_distance(Tj, grid, x[j])
-        closest[j] = _tip_image(Tj, theta[j]) + principal[j]
+        delta, theta = signed_distance(Tj, grid, x[j])
+        out[d0 + j], out[t0 + j] = delta, theta
+        tip = _tip_image(Tj, theta)
+        out[c0 + 2 * j], out[c0 + 2 * j + 1] = tip[0] + principal[j, 0], tip[1] + principal[j, 1]
         if with_rows:
             found, th_row = _row_point(Tj, lo, hi, x[j, 1])
             if found:
-                row[j] = _tip_image(Tj, th_row) + principal[j]
-    return ok, p_KB, closest, delta, theta, row
+                tip = _tip_image(Tj, th_row)
+                out[r0 + 2 * j], out[r0 + 2 * j + 1] = tip[0] + principal[j, 0], tip[1] + principal[j, 1]
+    return ok, out
+
+
+@kernel
+def _solve_joint(T: Array, grid: Array, x: Array) -> float:
+    """``closest``'s θ3 (rad) alone, for traces T (J, 3, 2) and B's images x (J, 2) relative to the principal
+    points (``CameraSpaceEstimator.solve_joint``: at every frame of the engagement)."""
+    return closest(T, grid, x)[0]
 
 
 @kernel
@@ -222,7 +259,7 @@ class CameraSpaceEstimator:
         self._n = 0  # rows of per-sample moments held (one per distinct arm pose in a row)
         self._samples = 0
         self._theta3 = np.empty(256)
-        self._Q = np.empty((n_cam, 256, 60))  # per camera and sample: unit-weight moments
+        self._Q = np.empty((n_cam, 256, ROW_SIZE))  # per camera and sample: unit-weight moments (``_expand``)
         self._counts = np.empty((n_cam, 256), dtype=np.int64)  # detected cues
         self._lo = np.full((n_cam, 3), np.inf)
         self._hi = np.full((n_cam, 3), -np.inf)
@@ -279,7 +316,7 @@ class CameraSpaceEstimator:
     def _moments(self, c: int) -> Moments:
         """Camera c's samples with uniform weight."""
         n = self._n
-        return Moments(M=self._Q[c, :n].sum(axis=0).reshape(6, 10), n_positive=int(self._counts[c, :n].sum()),
+        return Moments(M=_expand(self._Q[c, :n].sum(axis=0)), n_positive=int(self._counts[c, :n].sum()),
                        lo=self._lo[c], hi=self._hi[c], origin=self._origin)
 
     def _reference_at(self, theta3_terminal: float | None) -> np.ndarray:
@@ -337,12 +374,13 @@ class CameraSpaceEstimator:
         ``with_rows``, the trace point on B's image row (n_cam, 2) px (NaN where the trace does not span
         it, or not asked for)."""
         assert self._traces is not None and self._C is not None
-        ok, p_KB, *traces = _perceive(self._traces, self._C, self._depth_ref, self._reference,
-                                      np.ascontiguousarray(b_uv - self._principal), self._principal, self._grid,
-                                      with_rows)
+        ok, out = _perceive(self._traces, self._C, self._depth_ref, self._reference,
+                            np.ascontiguousarray(b_uv - self._principal), self._principal, self._grid, with_rows)
         if not ok:
             raise EstimationError("the camera models do not triangulate B")
-        return p_KB, *traces
+        J = len(self._principal)
+        return out[:3], out[3:3 + 2 * J].reshape(J, 2), out[3 + 2 * J:3 + 3 * J], out[3 + 3 * J:3 + 4 * J], \
+            out[3 + 4 * J:].reshape(J, 2)
 
     def locate(self, b_uv: np.ndarray) -> np.ndarray:
         """B's position in K (m) from its image in every camera (px), through the flattened models.
@@ -374,4 +412,4 @@ class CameraSpaceEstimator:
     def solve_joint(self, b_uv: np.ndarray) -> float:
         """θ3 that best puts the tip on B's image in all cameras (least squares over cameras)."""
         assert self._traces is not None
-        return float(closest(self._traces, self._grid, np.ascontiguousarray(b_uv - self._principal))[0])
+        return _solve_joint(self._traces, self._grid, np.ascontiguousarray(b_uv - self._principal))
