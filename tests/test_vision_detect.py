@@ -231,13 +231,17 @@ def test_overlapping_cues_are_reported_missing_not_wrong():
     assert np.isnan(d.cues_uv).all()
 
 
-def test_occluded_target_is_reported_missing():
-    rng = np.random.default_rng(18)
-    cam = CAMS[0]
-    B_K, n_K = random_target(rng)
+def marker_view(cam):
+    """A target of the default sweep (seed 18) seen by ``cam``: B_K, n_K, the unit ray to B, a unit direction
+    across it (image-horizontal) and B's image."""
+    B_K, n_K = random_target(np.random.default_rng(18))
     ray = (B_K - cam.p_KO) / np.linalg.norm(B_K - cam.p_KO)
-    side = np.cross(ray, cam.R_KC[:, 1])
-    tuv, _ = project(cam, B_K)
+    return B_K, n_K, ray, np.cross(ray, cam.R_KC[:, 1]), project(cam, B_K)[0]
+
+
+def test_occluded_target_is_reported_missing():
+    cam = CAMS[0]
+    B_K, n_K, ray, side, tuv = marker_view(cam)
     visible = detect(frame(cam, np.zeros((0, 3)), B_K, n_K), 0, np.zeros((0, 2)), tuv)
     assert np.isfinite(visible.target_uv).all()
     occluder = cam.p_KO + 1.2 * ray + 0.9 * V.cue_radius * side  # a cue over the edge of the marker
@@ -249,12 +253,8 @@ def test_cue_beside_the_target_is_guarded_off_until_it_touches():
     """A cue whose image passes beside the marker's (the raised arm near B at the closest approach): its light is
     kept out of the marker's weights and window background, so the marker is found, nearly as without the cue
     (unguarded, a 2 px gap pulled it by 0.58 px); a cue whose disc touches the marker's hides it."""
-    rng = np.random.default_rng(18)
     cam = CAMS[0]
-    B_K, n_K = random_target(rng)
-    ray = (B_K - cam.p_KO) / np.linalg.norm(B_K - cam.p_KO)
-    side = np.cross(ray, cam.R_KC[:, 1])
-    tuv, _ = project(cam, B_K)
+    B_K, n_K, ray, side, tuv = marker_view(cam)
     alone = detect(frame(cam, np.zeros((0, 3)), B_K, n_K), 0, np.zeros((0, 2)), tuv).target_uv
     marker_px = cam.focal_px * V.target_radius / to_camera_frame(cam, B_K)[2]
     cue_px = cam.focal_px * V.cue_radius / 1.2
