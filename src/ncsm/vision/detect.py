@@ -466,13 +466,13 @@ def _find_blobs(grey: NDArray[np.uint8], region: Box, threshold: float, config: 
     diff = contrast[y0 - gy0 : y1 - gy0, x0 - gx0 : x1 - gx0]
     raw = grown[y0 - gy0 : y1 - gy0, x0 - gx0 : x1 - gx0]
     blobs = []
-    bright = None
+    bright = (np.zeros(0, np.int32), np.zeros((1, 5), np.int32))
     for polarity in (1, -1):
         n, labels, stats, _ = cv2.connectedComponentsWithStats((polarity * diff > threshold).astype(np.uint8), connectivity=8)
         if polarity > 0:
-            bright = (n, labels, stats)
+            bright = (labels, stats)
         else:
-            labels = _guard_bright(labels, stats, n, *bright)
+            labels = _guard_bright(labels, stats, *bright)
         h, w = labels.shape
         m = config.margin_px + 1
         for i in range(1, n):
@@ -496,17 +496,17 @@ GUARD = -2  # label of the pixels a dark blob's refinement ignores: the light of
 GUARD_PX = 2  # how far beyond a bright blob's thresholded pixels its blurred light still reaches
 
 
-def _guard_bright(dark: NDArray[np.int32], dark_stats: NDArray[np.int32], n_dark: int, n_bright: int,
-                  bright: NDArray[np.int32], bright_stats: NDArray[np.int32]) -> NDArray[np.int32]:
+def _guard_bright(dark: NDArray[np.int32], dark_stats: NDArray[np.int32], bright: NDArray[np.int32],
+                  bright_stats: NDArray[np.int32]) -> NDArray[np.int32]:
     """The dark label map with the unlabelled pixels within GUARD_PX of a bright component labelled GUARD, except
     for bright components inside a dark one's box (a marker's own bright centre): a cue beside the marker then
-    neither adds its light to the marker's weights nor sets its window's background."""
-    boxes = dark_stats[1:n_dark, :4]
-    outside = np.zeros(n_bright, bool)
-    for k in range(1, n_bright):
-        x, y, bw, bh = bright_stats[k, :4]
-        outside[k] = not np.any((boxes[:, 0] <= x) & (boxes[:, 1] <= y) & (x + bw <= boxes[:, 0] + boxes[:, 2])
-                                & (y + bh <= boxes[:, 1] + boxes[:, 3]))
+    neither adds its light to the marker's weights nor sets its window's background. ``*_stats``: OpenCV's
+    component statistics (row 0 the background)."""
+    lo_d, hi_d = dark_stats[1:, None, :2], dark_stats[1:, None, :2] + dark_stats[1:, None, 2:4]  # (dark, 1, 2)
+    lo_b, hi_b = bright_stats[None, :, :2], bright_stats[None, :, :2] + bright_stats[None, :, 2:4]  # (1, bright, 2)
+    inside = np.all((lo_d <= lo_b) & (hi_b <= hi_d), axis=-1).any(axis=0)  # per bright component
+    outside = ~inside
+    outside[0] = False  # the background
     if not outside.any():
         return dark
     near = cv2.dilate(outside[bright].astype(np.uint8), _structuring(2 * GUARD_PX + 1)) > 0
