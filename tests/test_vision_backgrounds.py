@@ -18,7 +18,7 @@ from ncsm.geometry import world_to_cart
 from ncsm.scenario import Scenario, Start
 from ncsm.sensors.camera import CameraModel, project, to_camera_frame
 from ncsm.vision import Exposure, RenderedImager, SceneRenderer, build_scene, detect, render_frame, scene_rng
-from ncsm.vision.detect import MARKER_MIN_RADIUS_PX, MARKER_PRECISION_PX
+from ncsm.vision.detect import DEFAULT_CONFIG, MARKER_MIN_RADIUS_PX, MARKER_PRECISION_PX
 from test_vision_scenes import SC, V, cues_at, sphere_image_centre
 
 SMALL = CameraModel.from_config(replace(SC.cameras[0], resolution=(320, 240), principal_px=(159.5, 119.5), focal_px=250.0))
@@ -37,15 +37,16 @@ def frame(cam, cues_K, background, B_K=None, noise=2.0, seed=0, target_radius=V.
 
 
 def test_uniform_scene_frames_are_byte_identical_to_before():
-    """The default scene draws exactly the frames of earlier versions (digest taken on main at 95cace9, whose
-    default marker was 12 mm)."""
+    """The default scene draws exactly the frames of earlier versions: digest taken when the imager's noise came
+    to be drawn from a ``NoiseField`` (before, from 95cace9 on, it was 3cd591d6…; the marker here is 12 mm, the
+    default of then). A realistic scene must not change the uniform one's frames."""
     im = RenderedImager(SC.cameras, replace(SC.vision, target_radius=0.012), np.random.default_rng(5))
     h = hashlib.sha256()
     for k in range(2):
         im.measure(cues_at(0.5 - 0.1 * k), np.array([3.5, 0.4, 0.42]), np.array([-1.0, 0.05, 0.0]))
         for f in im.last_frames:
             h.update(f.image.tobytes())
-    assert h.hexdigest() == "3cd591d64ab50552a360e5140abfda7238a1d57941149436e27eedcaab25e703"
+    assert h.hexdigest() == "bac56b3afa71df5d307117d699200e7064fd7c9955de4a6756d5fc0837367fa3"
 
 
 def test_realistic_scene_is_seeded_and_draws_from_its_own_stream():
@@ -182,6 +183,27 @@ def test_distractors_of_the_wrong_size_or_shape_are_rejected():
     np.testing.assert_allclose(d.target_uv, project(SMALL, B_K)[0], atol=0.1)
 
 
+def test_a_tested_marker_outranks_a_small_ring_it_cannot_test():
+    """Searched without predictions, a ring decal imaged below ``resolved_target_px`` (its hole, 0.25 of it, too
+    small to test) beside the marker, resolved and with its dot tested: the marker is chosen (before, both were
+    rivals and the target missing: trial 10 of the MuJoCo realistic sweep). Two untested rings leave it missing."""
+    yy, xx = np.mgrid[0:240, 0:320].astype(np.float32)
+
+    def ring(background, cx, cy, r, hole):
+        for radius, level in ((r, 25.0), (hole * r, 225.0)):
+            background += np.clip(radius + 0.5 - np.hypot(xx - cx, yy - cy), 0.0, 1.0) * (level - background)
+
+    background = np.full((240, 320), 110.0, np.float32)
+    ring(background, 60.0, 120.0, 4.0, 0.25)
+    B_K = cue_in_front(SMALL, (180.0, 110.0), 1.0)
+    for seed in range(3):
+        d = detect(frame(SMALL, np.zeros((0, 3)), background, B_K, seed=seed, target_radius=0.028), 0)
+        assert d.blobs[d.target_blob].radius_px >= DEFAULT_CONFIG.resolved_target_px  # measured 5.8 px; the decal 3.7
+        np.testing.assert_allclose(d.target_uv, project(SMALL, B_K)[0], atol=0.1)  # measured ≤ 0.05 px
+    ring(background, 180.0, 110.0, 4.0, 0.5)  # a marker too small to resolve, in the place of the tested one
+    assert np.isnan(detect(frame(SMALL, np.zeros((0, 3)), background, seed=0), 0).target_uv).all()
+
+
 def test_default_marker_is_resolved_over_the_working_range():
     """Marker design rule: the image of the marker's outer radius, f·R / depth, is at least the smallest
     detected to MARKER_PRECISION_PX, for both cameras over the default working range (like the default-platform check)."""
@@ -194,4 +216,5 @@ def test_default_marker_is_resolved_over_the_working_range():
         B_K = world_to_cart(sc.start_pose, sc.target.B)
         for cam in cams:
             smallest = min(smallest, cam.focal_px * sc0.vision.target_radius / to_camera_frame(cam, B_K)[2])
-    assert smallest >= MARKER_MIN_RADIUS_PX, smallest  # measured 4.0 px with the 22 mm marker (26 mm: 4.87 px)
+    # Measured 4.87 px with the 26 mm marker (22 mm: 4.12, 3 % margin): 22 % above the rule at the far corner.
+    assert smallest >= 1.2 * MARKER_MIN_RADIUS_PX, smallest

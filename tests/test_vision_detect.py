@@ -252,7 +252,8 @@ def test_occluded_target_is_reported_missing():
 def test_cue_beside_the_target_is_guarded_off_until_it_touches():
     """A cue whose image passes beside the marker's (the raised arm near B at the closest approach): its light is
     kept out of the marker's weights and window background, so the marker is found, nearly as without the cue
-    (unguarded, a 2 px gap pulled it by 0.58 px); a cue whose disc touches the marker's hides it."""
+    (unguarded, a 2 px gap pulled it by 0.58 px); a cue whose disc touches the marker's hides it (the marker's
+    disc: its annulus and dot together)."""
     cam = CAMS[0]
     B_K, n_K, ray, side, tuv = marker_view(cam)
     alone = detect(frame(cam, np.zeros((0, 3)), B_K, n_K), 0, np.zeros((0, 2)), tuv).target_uv
@@ -263,8 +264,8 @@ def test_cue_beside_the_target_is_guarded_off_until_it_touches():
         cue = cam.p_KO + 1.2 * ray + (marker_px + cue_px + gap_px) * 1.2 / cam.focal_px * side
         d = detect(frame(cam, cue[None, :], B_K, n_K), 1, project(cam, cue)[0][None, :], tuv)
         errors[gap_px] = np.linalg.norm(d.target_uv - alone)
-    assert np.isnan(errors[0.0]), errors
-    assert max(errors[g] for g in errors if g > 0.0) < 0.07, errors  # measured 0.064, 0.041, 0.012, 0.004, 0 … px
+    assert np.isnan(errors[0.0]), errors  # 26 mm marker: hidden up to a 0.5 px gap
+    assert max(errors[g] for g in errors if g >= 1.0) < 0.07, errors  # measured 0.035, 0.0035, 0 … px
     assert errors[10.0] < 1e-9, errors  # far enough for the window not to see it: the same pixels
 
 

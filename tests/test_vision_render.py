@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ncsm.sensors.camera import project
-from ncsm.vision import Exposure, VisionError, render_frame, render_optical
+from ncsm.vision import Exposure, NoiseField, VisionError, expose, render_frame, render_optical
 from test_vision_scenes import CAMS, LIMITS, V, circle_image_centroid, cues_at, random_target, sphere_image_centre
 
 EXPOSURE = Exposure()
@@ -128,6 +128,31 @@ def test_same_seed_same_frame_other_seed_other_noise():
 
     np.testing.assert_array_equal(frame(7), frame(7))
     assert np.count_nonzero(frame(7) != frame(8)) > 0.5 * 1280 * 960
+
+
+def test_noise_field_frames_are_independent_gaussian_noise():
+    """A camera's NoiseField: each frame's window is N(½, σ²) per pixel, uncorrelated with its neighbours and with
+    the same pixel in the other frames, the same for the same seed; the frame is the optical image plus it."""
+    sigma = V.pixel_noise
+    field = NoiseField((96, 128), sigma, np.random.default_rng(3))
+    rng = np.random.default_rng(4)
+    windows = np.stack([field.window(rng) for _ in range(40)]).astype(float)  # (frames, H, W)
+    n = windows.size
+    assert windows.mean() == pytest.approx(0.5, abs=4.0 * sigma / np.sqrt(n))
+    assert windows.std() == pytest.approx(sigma, rel=0.02)
+    z = (windows - 0.5) / sigma
+    bound = 4.0 / np.sqrt(n)  # 4σ of a sample correlation of n independent pairs
+    assert abs(np.mean(z[:, :, 1:] * z[:, :, :-1])) < bound  # neighbours in a row
+    assert abs(np.mean(z[:, 1:] * z[:, :-1])) < bound  # neighbours in a column
+    assert abs(np.mean(z[1:] * z[:-1])) < bound  # the same pixel in consecutive frames
+    again = NoiseField((96, 128), sigma, np.random.default_rng(3)).window(np.random.default_rng(4))
+    np.testing.assert_array_equal(again, windows[0])
+    optical = np.full((96, 128), 110.0, np.float32)
+    image = expose(optical.copy(), sigma, np.random.default_rng(4), noise_field=field)
+    first = field.window(np.random.default_rng(4))  # float32, added in float32: the same sums exactly
+    np.testing.assert_array_equal(image, (optical + first).clip(0, 255).astype(np.uint8))
+    with pytest.raises(VisionError, match="noise_field"):
+        expose(np.zeros((96, 64), np.float32), sigma, rng, noise_field=field)
 
 
 def test_features_behind_or_outside_are_not_drawn():

@@ -27,6 +27,8 @@ from contextlib import AbstractContextManager, contextmanager, nullcontext
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
+
 from ncsm.errors import echo, echo_name
 from ncsm.experiments.errors import SweepError
 
@@ -151,6 +153,9 @@ def _init_worker(parent_pid: int) -> None:
             raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
     if os.getppid() != parent_pid:  # the parent died before the line above, so no signal will come
         os._exit(1)
+    # One worker per core: OpenCV's own thread pool would only contend for it (a realistic rendered trial took
+    # 60 s of CPU on one thread, 91 s with OpenCV's threads).
+    cv2.setNumThreads(1)
 
 
 @contextmanager

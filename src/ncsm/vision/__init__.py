@@ -18,7 +18,16 @@ from ncsm.vision.detect import (
     sphere_half_angle_from_size,
 )
 from ncsm.vision.imager import Frame, RenderedImager
-from ncsm.vision.render import RING_INNER_RATIO, SUPERSAMPLE, Exposure, VisionError, expose, render_frame, render_optical
+from ncsm.vision.render import (
+    RING_INNER_RATIO,
+    SUPERSAMPLE,
+    Exposure,
+    NoiseField,
+    VisionError,
+    expose,
+    render_frame,
+    render_optical,
+)
 from ncsm.vision.scene import Scene, SceneRenderer, build_scene, scene_rng
 
 __all__ = [
@@ -30,6 +39,7 @@ __all__ = [
     "DetectorConfig",
     "Exposure",
     "Frame",
+    "NoiseField",
     "RenderedImager",
     "Scene",
     "SceneRenderer",

@@ -39,8 +39,9 @@ Steps (image coordinates (u, v) = (column, row) in px, integers at pixel centres
    brighter than −target_centre_ratio × their darkness and which, once
    resolved (``resolved_target_px``), hold exactly one bright dot of the
    marker's proportions (``target_dot_ratio``). It must be the only one in the
-   frame (no prediction) or within ``target_gate_px`` (prediction): two
-   candidates leave the target missing. A marker overlapped by another bright
+   frame (no prediction) or within ``target_gate_px`` (prediction), where a
+   resolved one with its dot tested outranks unresolved ones: two candidates of
+   the same rank leave the target missing. A marker overlapped by another bright
    blob of feature size (a cue in front of it) is reported missing.
 6. **Cues.** Bright blobs not more elongated than ``max_aspect``, filled like a
    disc (``min_fill``–``max_fill``), not cut by the frame (or region) edge. With predictions: optimal assignment (Hungarian)
@@ -81,9 +82,9 @@ COARSE = 4  # block size of the coarse image on which candidates are located
 LINE_FILL = 0.3  # a coarse component filling less of its bounding box is a line or an edge, not a blob
 # Marker design rule (docs/vision.md §7): a marker whose outer radius images to MARKER_MIN_RADIUS_PX or more is
 # found when tracked in ≥ 90 % of frames in either scene (misses are reported, never guessed), 95 % of them within
-# MARKER_PRECISION_PX of B's projection. The default marker (22 mm) meets it over the default working range, with no
-# margin at its far corner (tests/test_vision_backgrounds.py); at 3 px the realistic scene's texture hides it in ≈ 40 %
-# of frames, and a larger marker is hidden longer by the raised arm's cues passing beside it at the closest approach.
+# MARKER_PRECISION_PX of B's projection. The default marker (26 mm) meets it over the default working range with
+# 22 % to spare at its far corner (4.87 px; tests/test_vision_backgrounds.py); at 3 px the realistic scene's texture
+# hides it in ≈ 40 % of frames. Its image at the closest approach (≈ 24 px at 1.1 m) sets max_feature_radius_px.
 MARKER_MIN_RADIUS_PX = 4.0
 MARKER_PRECISION_PX = 0.25
 MAX_RESCALE = 4.0  # largest rescaling of a bright blob's contrast (where its surround is nearly as bright)
@@ -97,7 +98,7 @@ class DetectorConfig:
     threshold_sigma: float = 5.0  # candidate threshold in units of the estimated noise σ
     min_contrast: float = 12.0  # grey levels: floor of the candidate threshold
     weight_fraction: float = 0.5  # centroid weights: contrast minus this × the candidate threshold
-    max_feature_radius_px: float = 24.0  # largest cue or marker image radius (22 mm at 0.92 m): the background's scale
+    max_feature_radius_px: float = 24.0  # largest cue or marker image radius (26 mm at 1.09 m): the background's scale
     min_fill: float = 0.6  # cues: least area above half peak / area of the ellipse of the weighted second moments
     max_fill: float = 1.6  # cues: largest such ratio (a uniform disc: ≈ 1; a ring, a cross or an L: far off)
     min_target_radius_px: float = 1.0  # target: smallest equivalent radius of the dark annulus
@@ -241,9 +242,24 @@ def as_grey(image: ArrayLike) -> NDArray[np.uint8]:
 
 def estimate_noise(grey: NDArray[np.uint8]) -> float:
     """Sensor noise σ (grey levels): MAD of horizontal differences over every 32nd row, / √2."""
-    rows = grey[::32].astype(np.float32)
-    d = (rows[:, 1:] - rows[:, :-1]).ravel()
-    return float(MAD_SIGMA * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
+    rows = grey[::32].astype(np.int16)
+    return MAD_SIGMA * _mad(rows[:, 1:] - rows[:, :-1])[1] / math.sqrt(2.0)
+
+
+def _median_of_integers(a: NDArray[np.integer]) -> float:
+    """The median of an integer array, exactly (``np.median``'s value), by counting: O(n) where sorting is not."""
+    lo = int(a.min())
+    cumulative = np.cumsum(np.bincount((a - lo).ravel()))
+    n = int(cumulative[-1])
+    lower, upper = np.searchsorted(cumulative, [(n - 1) // 2 + 1, n // 2 + 1])
+    return lo + 0.5 * float(lower + upper)
+
+
+def _mad(a: NDArray[np.integer]) -> tuple[float, float]:
+    """The median of an integer array and the median absolute deviation from it, exactly (half-integers at most)."""
+    median = _median_of_integers(a)
+    twice = round(2.0 * median)
+    return median, 0.5 * _median_of_integers(np.abs(2 * a.astype(np.int32) - twice))
 
 
 def sphere_half_angle(radius_m: ArrayLike, distance_m: ArrayLike) -> Array:
@@ -304,7 +320,7 @@ def _structuring(diameter: int) -> NDArray[np.uint8]:
     return cv2.getStructuringElement(cv2.MORPH_RECT, (diameter, diameter))
 
 
-def _background(image: NDArray[np.float32], diameter: int) -> NDArray[np.float32]:
+def _background(image: NDArray[np.uint8] | NDArray[np.float32], diameter: int) -> NDArray[np.uint8] | NDArray[np.float32]:
     """Everything but the features: closing of the opening, by a square of side ``diameter`` px (separable: fast).
 
     The opening removes bright blobs narrower than the square, the closing dark
@@ -459,12 +475,13 @@ def _find_blobs(grey: NDArray[np.uint8], region: Box, threshold: float, config: 
     H, W = grey.shape
     k = _feature_diameter(config)
     gx0, gy0, gx1, gy1 = max(x0 - k, 0), max(y0 - k, 0), min(x1 + k, W), min(y1 + k, H)
-    grown = grey[gy0:gy1, gx0:gx1].astype(np.float32)
-    contrast = grown - _background(grown, k)
-    contrast -= float(np.median(contrast))  # the background's residual bias (its extrema of noise)
-    threshold = max(threshold, config.texture_sigma * MAD_SIGMA * float(np.median(np.abs(contrast))))
+    grown = grey[gy0:gy1, gx0:gx1]
+    difference = grown.astype(np.int16) - _background(grown, k)  # exact integers: their medians by counting
+    bias, spread = _mad(difference)  # the background's residual bias (its extrema of noise), the texture's MAD
+    contrast = difference.astype(np.float32) - np.float32(bias)
+    threshold = max(threshold, config.texture_sigma * MAD_SIGMA * spread)
     diff = contrast[y0 - gy0 : y1 - gy0, x0 - gx0 : x1 - gx0]
-    raw = grown[y0 - gy0 : y1 - gy0, x0 - gx0 : x1 - gx0]
+    raw = grown[y0 - gy0 : y1 - gy0, x0 - gx0 : x1 - gx0].astype(np.float32)
     blobs = []
     bright = (np.zeros(0, np.int32), np.zeros((1, 5), np.int32))
     for polarity in (1, -1):
@@ -631,9 +648,11 @@ def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: Det
     filled like a disc (not a line, a cross or a corner), of at least the least radius,
     whose centre is bright enough and which, when large enough to resolve it,
     has exactly one dot of the marker's proportions. Without a prediction it must be
-    the only one in the frame; with one, the only one within the gate.
+    the only one in the frame; with one, the only one within the gate. A resolved one
+    whose dot was tested outranks unresolved ones (a small ring of other proportions,
+    whose hole is too small to test, is no rival to a marker that has passed).
     """
-    markers, dots = [], set()
+    markers, verified, dots, dot_radius = [], [], set(), {}
     for i, b in enumerate(blobs):
         if (
             b.polarity > 0
@@ -652,16 +671,21 @@ def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: Det
         ]
         dots.update(inside)
         lo, hi = config.target_dot_ratio
-        resolved = b.radius_px >= config.resolved_target_px
-        if not resolved or (len(inside) == 1 and lo <= blobs[inside[0]].radius_px / b.radius_px <= hi):
+        if b.radius_px < config.resolved_target_px:
             markers.append(i)
+        elif len(inside) == 1 and lo <= blobs[inside[0]].radius_px / b.radius_px <= hi:
+            markers.append(i)
+            verified.append(i)
+            dot_radius[i] = blobs[inside[0]].radius_px
     if predicted is not None:
         markers = [i for i in markers if np.linalg.norm(blobs[i].uv - predicted) <= config.target_gate_px]
+    markers = [i for i in markers if i in verified] or markers
     if len(markers) != 1:
         return -1, dots
     chosen = markers[0]
     marker = blobs[chosen]
     size = 4.0 * marker.radius_px  # an occluder is a feature-sized blob, not a bright stretch of background
+    reach = math.hypot(marker.radius_px, dot_radius.get(chosen, 0.0))  # the disc of annulus and dot together
     # A bright fleck inside the marker smaller than its dot is part of its picture (a split dot), and a faint
     # one beside it is the wall's texture: neither is a cue in front of it. A cue hides the marker when their
     # discs (half-peak radii) come within GUARD_PX: farther, its light is guarded off (``_guard_bright``).
@@ -670,7 +694,7 @@ def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: Det
         and j not in dots
         and b.radius_px <= size
         and b.peak >= 0.5 * marker.peak
-        and np.linalg.norm(b.uv - marker.uv) < marker.radius_px + b.radius_px + GUARD_PX
+        and np.linalg.norm(b.uv - marker.uv) < reach + b.radius_px + GUARD_PX
         and not (_contains(marker.box, b.box) and b.radius_px <= 0.8 * marker.radius_px)
         for j, b in enumerate(blobs)
     )

@@ -49,7 +49,7 @@ from ncsm.vision.detect import (
     detect,
     sphere_half_angle_from_size,
 )
-from ncsm.vision.render import Exposure, VisionError, expose, render_frame
+from ncsm.vision.render import Exposure, NoiseField, VisionError, expose, render_frame
 from ncsm.vision.scene import CUE_LEVEL, Scene, SceneRenderer
 
 
@@ -107,6 +107,7 @@ class RenderedImager:
         self._views = None if scene is None else tuple(SceneRenderer(cam, scene) for cam in self._cams)
         self._exposure = Exposure() if scene is None else Exposure(cue=CUE_LEVEL, ring=scene.ring_level, dot=scene.dot_level)
         self._count = 0  # frames taken
+        self._noise: list[NoiseField | None] = [None] * len(self._cams)  # each camera's, drawn at its first frame
 
     def move_camera(self, j: int, camera: CameraModel) -> None:
         """Camera j's true pose changes (a bump, ``ncsm.sensors.faults``): later frames are drawn from it."""
@@ -136,10 +137,11 @@ class RenderedImager:
         for k, cam in enumerate(self._cams):
             view = None if self._views is None else self._views[k]
             response = None if view is None else view.response(t)
+            field = self._noise_field(k, cam)
             if self._source is not None:
                 image = self._source(k)  # e.g. MuJoCo's offscreen frame of camera k; dropout does not apply
                 if view is not None:  # the scene is in the frame; the sensor's exposure, vignetting and noise are not
-                    image = expose(image.astype(np.float32), v.pixel_noise, self._rng, response)
+                    image = expose(image.astype(np.float32), v.pixel_noise, self._rng, response, field)
             else:
                 image = render_frame(
                     cam,
@@ -154,6 +156,7 @@ class RenderedImager:
                     self._exposure,
                     background=None if view is None else view.background(B_K, normal_K),
                     response=response,
+                    noise_field=field,
                 )
             track = self._tracks[k]
             pred_cues, gates, pred_target = _predict(track, M, self._tracking)
@@ -167,6 +170,13 @@ class RenderedImager:
             frames.append(Frame(image=image, detection=detection, cues_uv=cues_uv))
         self._last = tuple(frames)
         return np.stack([f.cues_uv for f in frames]), np.stack([f.detection.target_uv for f in frames])
+
+    def _noise_field(self, k: int, cam: CameraModel) -> NoiseField | None:
+        """Camera k's pixel noise field (None without pixel noise), drawn from the run's stream at its first frame."""
+        if self._noise[k] is None and self._vision.pixel_noise > 0.0:
+            W, H = cam.resolution
+            self._noise[k] = NoiseField((H, W), self._vision.pixel_noise, self._rng)
+        return self._noise[k]
 
 
 def _predict(track: _Track | None, M: int, tracking: Tracking) -> tuple[np.ndarray | None, np.ndarray, np.ndarray | None]:

@@ -36,7 +36,8 @@ of a constant background is the background), so a frame costs its few features
 plus one full-frame noise draw. The noise comes from OpenCV's generator
 (``cv2.randn``, thread-local) seeded from ``rng`` for every frame: the frame is a
 function of ``rng``'s state alone, and 5× cheaper than NumPy's normal generator
-for 1.2 Mpx.
+for 1.2 Mpx. A camera taking a run of frames draws them from a ``NoiseField``
+instead: a window of a 4-frame field drawn once, at an offset drawn per frame.
 
 The image centre of a sphere (or of a tilted circle) is *not* the projection
 of its 3-D centre: ``ncsm.vision.detect.correct_sphere_offsets`` removes that
@@ -93,6 +94,7 @@ def render_frame(
     supersample: int = SUPERSAMPLE,
     background: NDArray[np.float32] | None = None,
     response: NDArray[np.float32] | None = None,
+    noise_field: NoiseField | None = None,
 ) -> NDArray[np.uint8]:
     """One 8-bit grey frame (H, W) of the cues and the marker seen by ``cam``.
 
@@ -102,28 +104,66 @@ def render_frame(
     visible ones are clipped at the frame edge. ``background`` (H, W) replaces the
     uniform ``exposure.background`` (a scene, ``ncsm.vision.scene``) and
     ``response`` (H, W) multiplies the optical image before the noise (exposure
-    gain × vignetting). Draws from ``rng`` only when ``pixel_noise`` > 0.
+    gain × vignetting). Draws from ``rng`` only when ``pixel_noise`` > 0; ``noise_field``: see ``expose``.
     """
     optical = render_optical(
         cam, spheres_K, sphere_radius, ring_center_K, ring_normal_K, ring_radius, blur_px, exposure, supersample, background
     )
-    return expose(optical, pixel_noise, rng, response)
+    return expose(optical, pixel_noise, rng, response, noise_field)
+
+
+class NoiseField:
+    """One camera's pixel noise for a run of frames: a (2H, 2W) field of independent N(½, σ²) grey levels (the
+    ½ rounds to the nearest level), drawn once from ``rng``, of which each frame takes the H × W window at an
+    offset drawn from its ``rng``.
+
+    A pixel's noise in two frames is two different samples of the field unless their offsets coincide
+    (probability 1/(HW)), so it is independent from frame to frame and, within a frame, from pixel to pixel;
+    only the frames as wholes share values (one frame's noise recurs shifted in another). A frame then costs
+    two integer draws instead of HW normal ones (with a realistic scene, a tenth of a trial).
+    """
+
+    def __init__(self, shape: tuple[int, int], sigma: float, rng: np.random.Generator) -> None:
+        if sigma <= 0.0:
+            raise VisionError(f"pixel_noise must be positive for a noise field, got {sigma}")
+        H, W = shape
+        self.shape, self.sigma = (H, W), float(sigma)
+        self._field = np.empty((2 * H, 2 * W), np.float32)
+        cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
+        cv2.randn(self._field, 0.5, self.sigma)
+        self._field.setflags(write=False)
+
+    def window(self, rng: np.random.Generator) -> NDArray[np.float32]:
+        """One frame's noise (H, W), read-only: the field's window at an offset drawn from ``rng``."""
+        H, W = self.shape
+        y, x = rng.integers(0, (H, W))
+        return self._field[y : y + H, x : x + W]
 
 
 def expose(
-    optical: NDArray[np.float32], pixel_noise: float, rng: np.random.Generator, response: NDArray[np.float32] | None = None
+    optical: NDArray[np.float32],
+    pixel_noise: float,
+    rng: np.random.Generator,
+    response: NDArray[np.float32] | None = None,
+    noise_field: NoiseField | None = None,
 ) -> NDArray[np.uint8]:
     """The sensor: an optical image (H, W) float32, grey levels, times ``response`` (if given), plus Gaussian
-    noise of ``pixel_noise`` (one ``rng`` draw seeds it when > 0), rounded and saturated to uint8.
+    noise of ``pixel_noise`` when > 0, rounded and saturated to uint8.
 
-    ``optical`` is overwritten.
+    The noise is a window of ``noise_field`` (of this σ and shape) if given, else a fresh draw seeded by one
+    ``rng`` draw. ``optical`` is overwritten.
     """
     if pixel_noise < 0.0:
         raise VisionError(f"pixel_noise must be non-negative, got {pixel_noise}")
     if response is not None:
         optical *= response
     # +0.5 before truncation rounds to the nearest grey level (half up); clipping saturates at 0 and 255.
-    if pixel_noise > 0.0:
+    if pixel_noise > 0.0 and noise_field is not None:
+        if noise_field.shape != optical.shape or noise_field.sigma != pixel_noise:
+            raise VisionError(f"noise_field is for shape {noise_field.shape} and σ {noise_field.sigma}, the frame "
+                              f"{optical.shape} and {pixel_noise}")
+        optical += noise_field.window(rng)
+    elif pixel_noise > 0.0:
         cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
         noise = np.empty_like(optical)
         cv2.randn(noise, 0.5, float(pixel_noise))

@@ -337,14 +337,30 @@ class SceneRenderer:
         fine = [cv2.resize(np.ascontiguousarray(geometry[..., i]), (geometry.shape[1] * g, geometry.shape[0] * g),
                            interpolation=cv2.INTER_LINEAR)[:h, :w] for i in range(geometry.shape[-1])]
         wx, wy, fx, fy, room, sides, top, bottom, mip = fine
-        wall = cv2.remap(self._wall, wx, wy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        floor = cv2.remap(self._floor, fx, fy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)  # the periodic tile
-        far = cv2.remap(self._floor_far, (fx + 0.5) / MIP - 0.5, (fy + 0.5) / MIP - 0.5, cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_WRAP)
-        floor += mip * (far - floor)
         cover = np.clip(np.minimum(np.minimum(sides, top), bottom) + 0.5, 0.0, 1.0)
-        near = np.clip(room, 0.0, 1.0)  # the floor fades into the room over its last metre
-        ground = self._far + near * (floor - self._far)
+        # Each texture is sampled only within the bounding box of where it shows (0 elsewhere, where it is
+        # weighted 0): the wall where cover > 0, the floor where cover < 1, its coarse copy where also mip > 0.
+        wall = np.zeros_like(cover)
+        ground = np.zeros_like(cover)
+        for y, x in _bounds(cover > 0.0):
+            wall[y, x] = cv2.remap(self._wall, wx[y, x], wy[y, x], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        for y, x in _bounds(cover < 1.0):
+            floor = cv2.remap(self._floor, fx[y, x], fy[y, x], cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)  # a tile
+            blend = mip[y, x]
+            for fy_, fx_ in _bounds(blend > 0.0):
+                far = cv2.remap(self._floor_far, (fx[y, x][fy_, fx_] + 0.5) / MIP - 0.5,
+                                (fy[y, x][fy_, fx_] + 0.5) / MIP - 0.5, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+                floor[fy_, fx_] += blend[fy_, fx_] * (far - floor[fy_, fx_])
+            near = np.clip(room[y, x], 0.0, 1.0)  # the floor fades into the room over its last metre
+            ground[y, x] = self._far + near * (floor - self._far)
         half = ground + cover * (wall - ground)
         W, H = self._cam.resolution
         return cv2.resize(half, (W, H), interpolation=cv2.INTER_LINEAR)
+
+
+def _bounds(mask: NDArray[np.bool_]) -> list[tuple[slice, slice]]:
+    """The (rows, columns) slices of the bounding box of ``mask``'s true pixels: one, or none if there are none."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if rows.size == 0:
+        return []
+    return [(slice(int(rows[0]), int(rows[-1]) + 1), slice(int(cols[0]), int(cols[-1]) + 1))]
