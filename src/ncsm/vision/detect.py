@@ -82,9 +82,9 @@ COARSE = 4  # block size of the coarse image on which candidates are located
 LINE_FILL = 0.3  # a coarse component filling less of its bounding box is a line or an edge, not a blob
 # Marker design rule (docs/vision.md §7): a marker whose outer radius images to MARKER_MIN_RADIUS_PX or more is
 # found when tracked in ≥ 90 % of frames in either scene (misses are reported, never guessed), 95 % of them within
-# MARKER_PRECISION_PX of B's projection. The default marker (26 mm) meets it over the default working range with
-# 22 % to spare at its far corner (4.87 px; tests/test_vision_backgrounds.py); at 3 px the realistic scene's texture
-# hides it in ≈ 40 % of frames. Its image at the closest approach (≈ 24 px at 1.1 m) sets max_feature_radius_px.
+# MARKER_PRECISION_PX of B's projection. The default marker (22 mm) meets it over the default working range with
+# 3 % to spare at its far corner (4.12 px; tests/test_vision_backgrounds.py); at 3 px the realistic scene's texture
+# hides it in ≈ 40 % of frames. A larger one comes too near the arm's nearest cue at the last looks (docs/vision.md §7).
 MARKER_MIN_RADIUS_PX = 4.0
 MARKER_PRECISION_PX = 0.25
 MAX_RESCALE = 4.0  # largest rescaling of a bright blob's contrast (where its surround is nearly as bright)
@@ -98,7 +98,7 @@ class DetectorConfig:
     threshold_sigma: float = 5.0  # candidate threshold in units of the estimated noise σ
     min_contrast: float = 12.0  # grey levels: floor of the candidate threshold
     weight_fraction: float = 0.5  # centroid weights: contrast minus this × the candidate threshold
-    max_feature_radius_px: float = 24.0  # largest cue or marker image radius (26 mm at 1.09 m): the background's scale
+    max_feature_radius_px: float = 24.0  # largest cue or marker image radius (22 mm at 0.92 m): the background's scale
     min_fill: float = 0.6  # cues: least area above half peak / area of the ellipse of the weighted second moments
     max_fill: float = 1.6  # cues: largest such ratio (a uniform disc: ≈ 1; a ring, a cross or an L: far off)
     min_target_radius_px: float = 1.0  # target: smallest equivalent radius of the dark annulus
@@ -511,6 +511,8 @@ def _find_blobs(grey: NDArray[np.uint8], region: Box, threshold: float, config: 
 
 GUARD = -2  # label of the pixels a dark blob's refinement ignores: the light of a bright blob beside it
 GUARD_PX = 2  # how far beyond a bright blob's thresholded pixels its blurred light still reaches
+SYMMETRY_PASSES = 2  # iterations of the marker's centroid without the reflection of a neighbour's guarded light
+OCCLUSION_GAP_PX = 0.5  # a bright blob whose disc comes nearer the marker's than this hides it
 
 
 def _guard_bright(dark: NDArray[np.int32], dark_stats: NDArray[np.int32], bright: NDArray[np.int32],
@@ -528,6 +530,30 @@ def _guard_bright(dark: NDArray[np.int32], dark_stats: NDArray[np.int32], bright
         return dark
     near = cv2.dilate(outside[bright].astype(np.uint8), _structuring(2 * GUARD_PX + 1)) > 0
     return np.where(near & (dark == 0), GUARD, dark).astype(np.int32)
+
+
+def _symmetric_centroid(weights: Array, guarded: NDArray[np.bool_], xx: Array, yy: Array, cu: float,
+                        cv: float) -> tuple[float, float]:
+    """The centroid of ``weights`` without the guarded pixels' point reflections through it (px, the window's
+    pixel grid ``xx``, ``yy``; from the first guess ``cu``, ``cv``).
+
+    The guarded pixels (a bright neighbour's light) carry no weight, so the marker's side next to the neighbour
+    is missing from its weights and the centroid moves away from it; leaving out the opposite side too restores
+    the central symmetry of the marker's image (an ellipse), whose centre is then unchanged.
+    """
+    h, w = guarded.shape
+    y0, x0 = int(yy[0, 0]), int(xx[0, 0])
+    for _ in range(SYMMETRY_PASSES):
+        qy, qx = np.rint(2.0 * cv - yy).astype(int) - y0, np.rint(2.0 * cu - xx).astype(int) - x0
+        seen = (qy >= 0) & (qy < h) & (qx >= 0) & (qx < w)
+        mirrored = np.zeros_like(guarded)
+        mirrored[seen] = guarded[qy[seen], qx[seen]]
+        kept = np.where(mirrored, 0.0, weights)
+        flux = float(kept.sum())
+        if flux <= 0.0:
+            break
+        cu, cv = float((kept * xx).sum() / flux), float((kept * yy).sum() / flux)
+    return cu, cv
 
 
 def _split(
@@ -604,6 +630,9 @@ def _refine(
         return None
     yy, xx = np.mgrid[wy0:wy1, wx0:wx1].astype(float)
     cu, cv = float((weights * xx).sum() / flux), float((weights * yy).sum() / flux)
+    guarded = lab == GUARD
+    if polarity < 0 and guarded.any():
+        cu, cv = _symmetric_centroid(weights, guarded, xx, yy, cu, cv)
     du, dv = xx - cu, yy - cv
     suu, suv, svv = (weights * du * du).sum(), (weights * du * dv).sum(), (weights * dv * dv).sum()
     ev = np.linalg.eigvalsh(np.array([[suu, suv], [suv, svv]]) / flux)
@@ -688,13 +717,15 @@ def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: Det
     reach = math.hypot(marker.radius_px, dot_radius.get(chosen, 0.0))  # the disc of annulus and dot together
     # A bright fleck inside the marker smaller than its dot is part of its picture (a split dot), and a faint
     # one beside it is the wall's texture: neither is a cue in front of it. A cue hides the marker when their
-    # discs (half-peak radii) come within GUARD_PX: farther, its light is guarded off (``_guard_bright``).
+    # discs (half-peak radii; the marker's of annulus and dot) come within OCCLUSION_GAP_PX: farther, its light
+    # and that light's reflection through the marker's centre are left out of the marker's weights
+    # (``_guard_bright``, ``_symmetric_centroid``). At the last looks the arm's nearest cue can come within ≈ 1 px.
     occluded = any(
         b.polarity > 0
         and j not in dots
         and b.radius_px <= size
         and b.peak >= 0.5 * marker.peak
-        and np.linalg.norm(b.uv - marker.uv) < reach + b.radius_px + GUARD_PX
+        and np.linalg.norm(b.uv - marker.uv) < reach + b.radius_px + OCCLUSION_GAP_PX
         and not (_contains(marker.box, b.box) and b.radius_px <= 0.8 * marker.radius_px)
         for j, b in enumerate(blobs)
     )
