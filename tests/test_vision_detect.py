@@ -24,7 +24,7 @@ from ncsm.vision import (
     sphere_half_angle,
     sphere_half_angle_from_size,
 )
-from ncsm.vision.detect import _union_boxes
+from ncsm.vision.detect import _mad, _union_boxes
 from test_vision_scenes import CAMS, LIMITS, SC, V, cues_at, random_target, sphere_image_centre
 
 NORMAL = np.array([-1.0, 0.0, 0.0])
@@ -409,3 +409,13 @@ def test_search_regions_are_the_connected_unions_of_their_boxes(raw):
         if done:
             break
     assert _union_boxes(boxes, W, H) == expected
+
+
+@given(st.lists(st.integers(-255, 255), min_size=1, max_size=400))
+@settings(max_examples=200, deadline=None)
+def test_window_medians_by_counting_are_numpys(values):
+    """The detector's median and MAD of an integer window (counting, O(n)) are np.median's, to the bit."""
+    a = np.array(values, dtype=np.int16)
+    median, mad = _mad(a)
+    assert median == float(np.median(a))
+    assert mad == float(np.median(np.abs(a - np.median(a))))
