@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import replace
 
 import cv2
@@ -104,6 +105,20 @@ def test_target_centroid_accuracy():
     assert np.isfinite(clean).all() and np.isfinite(noisy).all()
     assert clean.mean() < 0.025 and clean.max() < 0.08  # measured 0.018 / 0.051 px
     assert noisy.mean() < 0.06  # measured 0.039 px
+
+
+def test_marker_centre_is_the_image_of_b_not_the_centroid():
+    """A disc's image centroid is off its centre's image by ≈ k r² (benchmarks/bench_marker_bias.py: 0.02–0.09 px,
+    B 0.21 mm behind the wall from both cameras); the marker's annulus and dot centroids remove it. Noise-free
+    22 mm markers 1–2 m ahead, the wall square or turned 17°: B's image to < 0.04 px (the mixed centroid:
+    0.030–0.108 px, mean 0.07 at 1 m)."""
+    errors = []
+    for x, turn, y, cam in itertools.product((1.0, 1.2, 2.0), (0.0, 0.3), (-0.2, 0.2), CAMS):
+        n_K, B_K = np.array([-np.cos(turn), np.sin(turn), 0.0]), np.array([x, y, 0.42])
+        image = frame(cam, np.zeros((0, 3)), B_K, n_K)  # V.target_radius: the default 22 mm
+        d = detect(image, 0, np.zeros((0, 2)), project(cam, B_K)[0] + 1.0)
+        errors.append(np.linalg.norm(d.target_uv - project(cam, B_K)[0]))
+    assert max(errors) < 0.04, errors  # measured 0.028 px at most, 0.016 px on average
 
 
 def test_centroid_noise_across_seeds():

@@ -86,6 +86,7 @@ LINE_FILL = 0.3  # a coarse component filling less of its bounding box is a line
 # 3 % to spare at its far corner (4.12 px; tests/test_vision_backgrounds.py); at 3 px the realistic scene's texture
 # hides it in ≈ 40 % of frames. A larger one comes too near the arm's nearest cue at the last looks (docs/vision.md §7).
 MARKER_MIN_RADIUS_PX = 4.0
+MARKER_DOT_RATIO = 0.5  # the marker's design: radius of its bright dot / its outer radius
 MARKER_PRECISION_PX = 0.25
 MAX_RESCALE = 4.0  # largest rescaling of a bright blob's contrast (where its surround is nearly as bright)
 MAD_SIGMA = 1.4826  # σ of a normal distribution per median absolute deviation
@@ -532,15 +533,19 @@ def _guard_bright(dark: NDArray[np.int32], dark_stats: NDArray[np.int32], bright
     return np.where(near & (dark == 0), GUARD, dark).astype(np.int32)
 
 
-def _symmetric_centroid(weights: Array, guarded: NDArray[np.bool_], xx: Array, yy: Array, cu: float,
-                        cv: float) -> tuple[float, float]:
-    """The centroid of ``weights`` without the guarded pixels' point reflections through it (px, the window's
-    pixel grid ``xx``, ``yy``; from the first guess ``cu``, ``cv``).
+def _centroid(weights: Array, xx: Array, yy: Array, guarded: NDArray[np.bool_] | None = None) -> tuple[float, float]:
+    """The centroid (px, the window's pixel grid ``xx``, ``yy``) of ``weights`` (positive flux); with ``guarded``,
+    without the point reflections of the guarded pixels through it.
 
     The guarded pixels (a bright neighbour's light) carry no weight, so the marker's side next to the neighbour
     is missing from its weights and the centroid moves away from it; leaving out the opposite side too restores
-    the central symmetry of the marker's image (an ellipse), whose centre is then unchanged.
+    the central symmetry of the marker's image (an ellipse), whose centre is then unchanged (SYMMETRY_PASSES
+    iterations from the plain centroid).
     """
+    flux = float(weights.sum())
+    cu, cv = float((weights * xx).sum() / flux), float((weights * yy).sum() / flux)
+    if guarded is None or not guarded.any():
+        return cu, cv
     h, w = guarded.shape
     y0, x0 = int(yy[0, 0]), int(xx[0, 0])
     for _ in range(SYMMETRY_PASSES):
@@ -629,10 +634,8 @@ def _refine(
     if flux <= 0.0:
         return None
     yy, xx = np.mgrid[wy0:wy1, wx0:wx1].astype(float)
-    cu, cv = float((weights * xx).sum() / flux), float((weights * yy).sum() / flux)
     guarded = lab == GUARD
-    if polarity < 0 and guarded.any():
-        cu, cv = _symmetric_centroid(weights, guarded, xx, yy, cu, cv)
+    cu, cv = _centroid(weights, xx, yy, guarded if polarity < 0 else None)
     du, dv = xx - cu, yy - cv
     suu, suv, svv = (weights * du * du).sum(), (weights * du * dv).sum(), (weights * dv * dv).sum()
     ev = np.linalg.eigvalsh(np.array([[suu, suv], [suv, svv]]) / flux)
@@ -644,9 +647,18 @@ def _refine(
     fill = float(area / (4.0 * np.pi * np.sqrt(ev[0] * ev[1]))) if ev[0] > 0.0 else np.inf
     ci = min(max(round(cv) - wy0, 0), wy1 - wy0 - 1)
     cj = min(max(round(cu) - wx0, 0), wx1 - wx0 - 1)
+    centre = (cu, cv)
+    ring, dot = weights * (contrast > 0.0), weights * (contrast < 0.0)
+    if polarity < 0 and radius >= config.resolved_target_px and ring.sum() > 0.0 and dot.sum() > 0.0:
+        # A disc's image centroid is off its centre's image by ≈ k r² (the nearer side images larger), so a
+        # marker's centroid puts B behind the wall (0.21 mm for 22 mm, both cameras); its annulus and its dot,
+        # offset by k R² (1 + ρ²) and k ρ² R², give the centre's image: c_dot − ρ² (c_annulus − c_dot).
+        (au, av), (du_, dv_) = _centroid(ring, xx, yy, guarded), _centroid(dot, xx, yy, guarded)
+        rho2 = MARKER_DOT_RATIO**2
+        centre = (du_ - rho2 * (au - du_), dv_ - rho2 * (av - dv_))
     ox, oy = region[0], region[1]
     return Blob(
-        uv=np.array([cu + ox, cv + oy]),
+        uv=np.array([centre[0] + ox, centre[1] + oy]),
         polarity=polarity,
         flux=flux,
         peak=peak,
