@@ -268,21 +268,22 @@ def test_cue_beside_the_target_is_guarded_off_until_it_touches():
     """A cue whose image passes beside the marker's (the raised arm near B at the closest approach): its light is
     kept out of the marker's weights and window background, so the marker is found, nearly as without the cue
     (unguarded, a 2 px gap pulled it by 0.58 px); a cue whose disc overlaps the marker's (its annulus and dot
-    together) hides it."""
+    together) by more than OCCLUSION_OVERLAP_PX hides it."""
     cam = CAMS[0]
     B_K, n_K, ray, side, tuv = marker_view(cam)
     alone = detect(frame(cam, np.zeros((0, 3)), B_K, n_K), 0, np.zeros((0, 2)), tuv).target_uv
     marker_px = cam.focal_px * V.target_radius / to_camera_frame(cam, B_K)[2]
     cue_px = cam.focal_px * V.cue_radius / 1.2
     errors = {}
-    for gap_px in (-8.0, -4.0, -2.0, -1.0, 0.0, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 10.0):
+    for gap_px in (-8.0, -4.0, -3.0, -2.0, -1.5, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 10.0):
         cue = cam.p_KO + 1.2 * ray + (marker_px + cue_px + gap_px) * 1.2 / cam.focal_px * side
         d = detect(frame(cam, cue[None, :], B_K, n_K), 1, project(cam, cue)[0][None, :], tuv)
         errors[gap_px] = np.linalg.norm(d.target_uv - alone)
-    assert all(np.isnan(errors[g]) for g in errors if g < 0.0), errors  # overlapping: hidden
-    assert errors[0.0] < 0.15, errors  # touching: measured 0.10 px
-    # Measured 0.040, 0.018, 0.008, 0.002, 0 … px from a 0.5 px gap on (without the reflection: 0.064 px at 0.5 px).
-    assert max(errors[g] for g in errors if g >= 0.5) < 0.06, errors
+    assert all(np.isnan(errors[g]) for g in errors if g <= -2.0), errors  # overlapping by more than 1 px: hidden
+    assert max(errors[g] for g in errors if -2.0 < g < 0.0) < 0.25, errors  # measured 0.153, 0.117, 0.083 px
+    # Measured 0.036, 0.014, 0.006, 0.003, 0.001, 0 … px from touching on (without the reflection: 0.064 px at a
+    # 0.5 px gap; the marker's centroid instead of its centre, 0.10 px touching).
+    assert max(errors[g] for g in errors if g >= 0.0) < 0.08, errors
     assert errors[10.0] < 1e-9, errors  # far enough for the window not to see it: the same pixels
 
 

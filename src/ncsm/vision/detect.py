@@ -513,7 +513,7 @@ def _find_blobs(grey: NDArray[np.uint8], region: Box, threshold: float, config: 
 GUARD = -2  # label of the pixels a dark blob's refinement ignores: the light of a bright blob beside it
 GUARD_PX = 2  # how far beyond a bright blob's thresholded pixels its blurred light still reaches
 SYMMETRY_PASSES = 2  # iterations of the marker's centroid without the reflection of a neighbour's guarded light
-OCCLUSION_GAP_PX = 0.5  # a bright blob whose disc comes nearer the marker's than this hides it
+OCCLUSION_OVERLAP_PX = 1.0  # a bright blob whose disc overlaps the marker's by more than this hides it
 
 
 def _guard_bright(dark: NDArray[np.int32], dark_stats: NDArray[np.int32], bright: NDArray[np.int32],
@@ -729,15 +729,16 @@ def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: Det
     reach = math.hypot(marker.radius_px, dot_radius.get(chosen, 0.0))  # the disc of annulus and dot together
     # A bright fleck inside the marker smaller than its dot is part of its picture (a split dot), and a faint
     # one beside it is the wall's texture: neither is a cue in front of it. A cue hides the marker when their
-    # discs (half-peak radii; the marker's of annulus and dot) come within OCCLUSION_GAP_PX: farther, its light
-    # and that light's reflection through the marker's centre are left out of the marker's weights
-    # (``_guard_bright``, ``_symmetric_centroid``). At the last looks the arm's nearest cue can come within ≈ 1 px.
+    # discs (half-peak radii; the marker's of annulus and dot) overlap by more than OCCLUSION_OVERLAP_PX: short of
+    # that, its light and that light's reflection through the marker's centre are left out of the marker's weights
+    # (``_guard_bright``, ``_centroid``), which moves it by ≤ 0.15 px. At the last looks the arm's nearest cue's
+    # disc can overlap the marker's by ≈ 0.5 px.
     occluded = any(
         b.polarity > 0
         and j not in dots
         and b.radius_px <= size
         and b.peak >= 0.5 * marker.peak
-        and np.linalg.norm(b.uv - marker.uv) < reach + b.radius_px + OCCLUSION_GAP_PX
+        and np.linalg.norm(b.uv - marker.uv) < reach + b.radius_px - OCCLUSION_OVERLAP_PX
         and not (_contains(marker.box, b.box) and b.radius_px <= 0.8 * marker.radius_px)
         for j, b in enumerate(blobs)
     )

@@ -129,7 +129,8 @@ class RenderedImager:
             raise VisionError(f"cues_K must have shape (M, 3), got {cues_K.shape}")
         M = len(cues_K)
         v = self._vision
-        # Fixed draw order per frame: the dropout draws for every camera, then each camera's noise seed.
+        # Fixed draw order per frame: the dropout draws for every camera, then each camera's noise (its field at its
+        # first frame, then the field's offset).
         dropped = self._rng.random(size=(len(self._cams), M + 1)) < v.dropout
         t = self._count / v.rate_hz
         self._count += 1

@@ -41,7 +41,8 @@ instead: a window of a 4-frame field drawn once, at an offset drawn per frame.
 
 The image centre of a sphere (or of a tilted circle) is *not* the projection
 of its 3-D centre: ``ncsm.vision.detect.correct_sphere_offsets`` removes that
-perspective offset (≈ 0.01 px here) for spheres.
+perspective offset (≈ 0.01 px here) for spheres, and the detector measures a
+resolved marker's centre from its annulus and dot (docs/vision.md §7).
 """
 
 from __future__ import annotations
