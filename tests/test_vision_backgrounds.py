@@ -217,5 +217,5 @@ def test_default_marker_is_resolved_over_the_working_range():
         for cam in cams:
             smallest = min(smallest, cam.focal_px * sc0.vision.target_radius / to_camera_frame(cam, B_K)[2])
     # Measured 4.12 px with the 22 mm marker: 3 % above the rule at the far corner. A larger marker comes too near
-    # the arm's nearest cue at the last looks (docs/vision.md §7).
+    # a cue of the arm at rest late in the approach (docs/vision.md §7).
     assert smallest >= MARKER_MIN_RADIUS_PX, smallest

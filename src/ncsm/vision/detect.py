@@ -84,7 +84,7 @@ LINE_FILL = 0.3  # a coarse component filling less of its bounding box is a line
 # found when tracked in ≥ 90 % of frames in either scene (misses are reported, never guessed), 95 % of them within
 # MARKER_PRECISION_PX of B's projection. The default marker (22 mm) meets it over the default working range with
 # 3 % to spare at its far corner (4.12 px; tests/test_vision_backgrounds.py); at 3 px the realistic scene's texture
-# hides it in ≈ 40 % of frames. A larger one comes too near the arm's nearest cue at the last looks (docs/vision.md §7).
+# hides it in ≈ 40 % of frames. A larger one meets a cue of the arm at rest late in the approach (docs/vision.md §7).
 MARKER_MIN_RADIUS_PX = 4.0
 MARKER_DOT_RATIO = 0.5  # the marker's design: radius of its bright dot / its outer radius
 MARKER_PRECISION_PX = 0.25
@@ -731,8 +731,8 @@ def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: Det
     # one beside it is the wall's texture: neither is a cue in front of it. A cue hides the marker when their
     # discs (half-peak radii; the marker's of annulus and dot) overlap by more than OCCLUSION_OVERLAP_PX: short of
     # that, its light and that light's reflection through the marker's centre are left out of the marker's weights
-    # (``_guard_bright``, ``_centroid``), which moves it by ≤ 0.15 px. At the last looks the arm's nearest cue's
-    # disc can overlap the marker's by ≈ 0.5 px.
+    # (``_guard_bright``, ``_centroid``), which moves it by ≤ 0.15 px. Late in the approach a cue of the arm at rest
+    # can overlap the marker by ≈ 0.5 px (and beyond: B is then lost, docs/vision.md §7).
     occluded = any(
         b.polarity > 0
         and j not in dots
