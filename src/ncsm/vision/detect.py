@@ -648,14 +648,15 @@ def _refine(
     ci = min(max(round(cv) - wy0, 0), wy1 - wy0 - 1)
     cj = min(max(round(cu) - wx0, 0), wx1 - wx0 - 1)
     centre = (cu, cv)
-    ring, dot = weights * (contrast > 0.0), weights * (contrast < 0.0)
-    if polarity < 0 and radius >= config.resolved_target_px and ring.sum() > 0.0 and dot.sum() > 0.0:
+    if polarity < 0 and radius >= config.resolved_target_px:
         # A disc's image centroid is off its centre's image by ≈ k r² (the nearer side images larger), so a
         # marker's centroid puts B behind the wall (0.21 mm for 22 mm, both cameras); its annulus and its dot,
         # offset by k R² (1 + ρ²) and k ρ² R², give the centre's image: c_dot − ρ² (c_annulus − c_dot).
-        (au, av), (du_, dv_) = _centroid(ring, xx, yy, guarded), _centroid(dot, xx, yy, guarded)
-        rho2 = MARKER_DOT_RATIO**2
-        centre = (du_ - rho2 * (au - du_), dv_ - rho2 * (av - dv_))
+        ring, dot = weights * (contrast > 0.0), weights * (contrast < 0.0)
+        if ring.sum() > 0.0 and dot.sum() > 0.0:
+            (au, av), (du_, dv_) = _centroid(ring, xx, yy, guarded), _centroid(dot, xx, yy, guarded)
+            rho2 = MARKER_DOT_RATIO**2
+            centre = (du_ - rho2 * (au - du_), dv_ - rho2 * (av - dv_))
     ox, oy = region[0], region[1]
     return Blob(
         uv=np.array([centre[0] + ox, centre[1] + oy]),
@@ -693,7 +694,7 @@ def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: Det
     whose dot was tested outranks unresolved ones (a small ring of other proportions,
     whose hole is too small to test, is no rival to a marker that has passed).
     """
-    markers, verified, dots, dot_radius = [], [], set(), {}
+    markers, dots, dot_radius = [], set(), {}  # dot_radius: the resolved markers whose dot was tested
     for i, b in enumerate(blobs):
         if (
             b.polarity > 0
@@ -716,11 +717,10 @@ def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: Det
             markers.append(i)
         elif len(inside) == 1 and lo <= blobs[inside[0]].radius_px / b.radius_px <= hi:
             markers.append(i)
-            verified.append(i)
             dot_radius[i] = blobs[inside[0]].radius_px
     if predicted is not None:
         markers = [i for i in markers if np.linalg.norm(blobs[i].uv - predicted) <= config.target_gate_px]
-    markers = [i for i in markers if i in verified] or markers
+    markers = [i for i in markers if i in dot_radius] or markers
     if len(markers) != 1:
         return -1, dots
     chosen = markers[0]
