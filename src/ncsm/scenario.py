@@ -185,6 +185,10 @@ class Vision:
         0.022, "m", "outer radius of the target marker (a ring on the surface, centred on B; sized by the rule of "
         "docs/vision.md §7)", (1e-3, 0.5)
     )
+    arm_occludes: bool = fld(
+        True, "", "ideal mode: B is missing in a camera where a cue's image disc overlaps the marker's by more than "
+        "1 px (rendered frames always occlude); false: the paper's idealisation, B always in view"
+    )
     blur_px: float = fld(0.8, "px", "rendered mode: standard deviation of the Gaussian optical blur", (0.0, 20.0))
     pixel_noise: float = fld(
         2.0, "grey levels", "rendered mode: standard deviation of the sensor noise (8-bit)", (0.0, 255.0)
@@ -472,6 +476,11 @@ class Control:
     cue_gate_frames: int = fld(
         5, "", "frames a cue stays rejected before its track restarts; every cue of a camera displaced alike for "
         "this many frames means the camera moved: its samples are forgotten and the arm sweeps again", (1, 1000)
+    )
+    cue_clearance_px: float = fld(
+        40.0, "px", "least distance between a cue's image and B's the resting arm keeps while the base needs B (its "
+        "rest moves within its side of θ3*; the default clears a cue's disc and the marker's at the end of the "
+        "approach with 12 px to spare)", (0.0, 1000.0)
     )
     lost_frames: int = fld(
         150, "", "consecutive frames without B in some camera before 'lost-target' (the cart waits for B meanwhile)",

@@ -97,6 +97,12 @@ class NominalCameraModels:
                 row[c] = _on_row(self._traces[c], b_uv[c, 1])
         return self.locate(b_uv), closest, delta, theta, row
 
+    def cue_images(self, theta3: np.ndarray) -> np.ndarray:
+        """(n, n_cam, M, 2) px: the nominal cues' images at the joint angles ``theta3`` (n,) rad in the nominal
+        cameras (``CameraSpaceEstimator.cue_images``)."""
+        P = self.b.arm.cues(np.asarray(theta3, dtype=float))
+        return np.stack([project(cam, P)[0] for cam in self.b.cameras], axis=1)
+
     def coincidence_px(self, b_uv: np.ndarray, theta3: float, slack: float) -> None:
         """None: this method has no camera-space criterion to check at the end. Its θ3* is the nominal arm's
         inverse kinematics, and its nominal cameras need not agree with each other (with a 1° camera error the

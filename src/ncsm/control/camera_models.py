@@ -398,6 +398,18 @@ class CameraSpaceEstimator:
             raise EstimationError("the camera models do not triangulate B")
         return p
 
+    def cue_images(self, theta3: np.ndarray) -> np.ndarray:
+        """(n, n_cam, M, 2) px: the nominal cues' model images at the joint angles ``theta3`` (n,) rad, through
+        each camera's flattened C as the pinhole it stands for (``locate``): x = Z_r·h*(P, C)/Z(P)."""
+        assert self._C is not None
+        P = self.b.arm.cues(np.asarray(theta3, dtype=float))  # (n, M, 3) m in K
+        out = np.empty((P.shape[0], len(self._C), P.shape[1], 2))
+        for j, C in enumerate(self._C):
+            S = srt(C)
+            depth = self._depth_ref[j] + (P - self._reference) @ (S[2] / float(C[:4] @ C[:4]))
+            out[:, j] = self._depth_ref[j] * (P @ S[:2].T + C[4:6]) / depth[..., None] + self._principal[j]
+        return out
+
     def coincidence_px(self, b_uv: np.ndarray, theta3: float, slack: float) -> np.ndarray:
         """(n_cam,) px: per camera, how near the tip's model image comes to B's image ``b_uv`` for a θ3 within
         ``slack`` (rad) of ``theta3`` (an encoder reads the arm within a count): the distance to that stretch

@@ -29,7 +29,9 @@ nothing to learn), the error is the nominal model's, θ3* its inverse kinematics
 Every sample's cue detections pass ``CueGate`` first (``ncsm.control.gating``): spurious blobs are
 rejected; a camera whose cues all jumped alike has moved, and CSM forgets that camera's samples and
 sweeps the arm again (``SweepOut.resweep``), then approaches afresh. While B is hidden for more than a
-few frames the approaching cart stands and waits (``lost_frames`` bounds the wait).
+few frames the approaching cart stands and waits (``lost_frames`` bounds the wait), unless one of the arm's
+cues is what hides it: the approaching cart then drives on, on odometry, past it, and a standing one has the
+arm's rest moved until the cues' images are off B's (``Context.keep_view_clear``).
 Ends with status ``engaged`` (the controller's own judgement), ``unconverged``
 (the base cannot meet the stop rule, or no coincidence at the end, with why), ``aborted`` or
 ``lost-target``, each of these three only after the arm has retracted to its rest (``Retract``);
@@ -200,5 +202,6 @@ class CSMManeuver:
             "motion_model_m": [ctx.motion.r, ctx.motion.b],  # [wheel radius, track] the base used at the end
             "cue_rejections": ctx.gate.rejections,  # cue detections the gate rejected as spurious
             "resweeps": ctx.resweeps,  # sweeps after a camera moved
+            "asides": ctx.asides,  # rests moved to keep the cues' images off B's (``keep_view_clear``)
             "changed_side": ctx.changed_side,  # the arm's side of θ3 = 0 was wrong at the goal (``change_side``)
         }

@@ -57,6 +57,8 @@ ASIDE_MARGIN_DEG = 1.0  # deg a goal θ3* may lie on the far side of θ3 = 0 fro
 SWEEP_CLEARANCE_M = 0.03  # m a new sweep keeps the farthest reach of the tip short of B's depth (≈ 3× its error)
 COINCIDENCE_FACTOR = 5.0  # the end's tip-to-B image distance may be this many times the last look's error (measured ≤ 1.9×)
 BLIND_FRAMES = 3  # frames without B the approach bridges on odometry; beyond, the cart stands until B is back
+CLEAR_STEP_DEG = 0.5  # deg between the rests ``keep_view_clear`` considers
+MAX_ASIDES = 4  # rests ``keep_view_clear`` may choose in one run (each must clear B; a bound, not a budget)
 
 
 @kernel
@@ -129,6 +131,8 @@ class Context:
     step_scale: float = 1.0  # fraction of the strategy's Δθ a move executes (``next_step_scale``)
     probed: bool = False  # the terminal probe has been done (drives when the stop rule may engage)
     aside: bool = False  # the arm's rest has been chosen for B's side of θ3 = 0 (``stand_aside``)
+    below: bool = False  # and it is below θ3* (B below the pivot), not raised above it
+    asides: int = 0  # rests chosen to keep the cues' images off B's (``keep_view_clear``)
     side_checked: bool = False  # the side has been checked at the goal (``change_side``: once)
     changed_side: bool = False  # and it was wrong: the cart backed off and the arm swung over
     resweeps: int = 0  # sweeps after a camera moved
@@ -222,7 +226,7 @@ class Context:
         self.aside = True
         goal = self.belief.arm.theta3_for_height(float(self.p_KB[2]))
         if goal < 0.0:
-            self.rest = self.rest_for(goal)
+            self.rest, self.below = self.rest_for(goal), True
             self.arm_plan = self.arm_plan.replan(t, self.rest, 0.5, self.cfg.arm_rate)
 
     def rest_for(self, goal: float) -> float:
@@ -237,8 +241,70 @@ class Context:
         """Whether the arm rests on the side of θ3 = 0 that a goal θ3* (rad) is ``ASIDE_MARGIN_DEG`` or more
         away from: the probe and the engagement would then pass the tip's farthest reach."""
         margin = math.radians(ASIDE_MARGIN_DEG)
-        below = self.rest < self.belief.arm.limits[1]
-        return goal > margin if below else goal < -margin
+        return goal > margin if self.below else goal < -margin
+
+    def rest_range(self) -> tuple[float, float]:
+        """The rests (rad, [low, high]) on the arm's side of θ3* that keep the probe's and the engagement's
+        approach from that side (``stand_aside``): raised, at least ``probe_deg[0]`` above the goal and with
+        the tip ``REST_CLEARANCE_M`` short of its reach at the goal; below, at or under ``rest_for``. The
+        goal is the latest θ3*, else the one for B's estimated height. Empty (low > high) if no rest fits."""
+        lo, hi = self.belief.arm.limits
+        assert self.p_KB is not None
+        goal = self.theta3_goal if self.theta3_goal is not None else self.belief.arm.theta3_for_height(
+            float(self.p_KB[2]))
+        if self.below:
+            return self.sweep_low, self.rest_for(min(goal, 0.0))
+        above = max(math.radians(self.cfg.probe_deg[0]),
+                    probe_clearance_angle(goal, 1.0, self.belief.arm.length, REST_CLEARANCE_M))
+        return max(goal + above, lo), hi
+
+    def cue_gap(self, enc: Encoders) -> tuple[float, np.ndarray, np.ndarray]:
+        """How near (px) a cue's image comes to where B's is now (the latest sighting moved by the wheel
+        turns since) in any camera, with the cues' images now (n_cam, M, 2) (their tracks in ``gate``; the
+        model's where a cue has none) and the model's (``est.cue_images``); +inf before B is located."""
+        if self.latest is None or self.p_KB is None:
+            return math.inf, np.empty(0), np.empty(0)
+        model = self.est.cue_images(np.array([enc.theta3]))[0]
+        tracked = self.gate.predict(enc.theta3)
+        now = np.where(np.isfinite(tracked), tracked, model)
+        b = self.compensated_target(self.latest, enc)
+        return float(_least_gap(now[None], b)[0]), now, model
+
+    def behind_arm(self, enc: Encoders) -> bool:
+        """Whether B's image is where the arm's cues would hide it (``cue_gap`` below ``cue_clearance_px``)."""
+        return self.cue_gap(enc)[0] < self.cfg.cue_clearance_px
+
+    def keep_view_clear(self, t: float, enc: Encoders) -> bool:
+        """Uncover B when a cue of the resting arm hides it from a standing cart: a cue's image within
+        ``cue_clearance_px`` of B's (``cue_gap``) in some camera moves the rest, within ``rest_range``, to
+        the nearest one where every cue's image keeps that far from B's in every camera, else to the one
+        farthest from B's if that is farther than now. The cues' images at a rest are their images now moved
+        by the model's change between the two joint angles (``est.cue_images``). Whether the arm was sent to
+        a new rest; the wait for B (``missing``) starts again when it was."""
+        at_rest = self.arm_plan.done(t) and abs(self.arm_plan.goal - self.rest) < 1e-9  # not probing, not IBVS
+        if self.asides >= MAX_ASIDES or not at_rest:
+            return False
+        clearance = self.cfg.cue_clearance_px
+        gap, now, model = self.cue_gap(enc)
+        if gap >= clearance:
+            return False
+        low, high = self.rest_range()
+        if low > high:
+            return False
+        candidates = np.linspace(low, high, max(2, math.ceil((high - low) / math.radians(CLEAR_STEP_DEG)) + 1))
+        gaps = _least_gap(now[None] + self.est.cue_images(candidates) - model[None],
+                          self.compensated_target(self.latest, enc))
+        if (clear := np.flatnonzero(gaps >= clearance)).size:
+            choice = clear[np.argmin(np.abs(candidates[clear] - self.rest))]
+        elif gaps.max() > gap:
+            choice = int(np.argmax(gaps))
+        else:
+            return False
+        self.rest = float(candidates[choice])
+        self.arm_plan = self.arm_plan.replan(t, self.rest, 0.5, self.cfg.arm_rate)
+        self.asides += 1
+        self.missing = 0
+        return True
 
     def aim(self, b: np.ndarray, width: float | None = None) -> None:
         """θ3* for B's image ``b`` (px, per camera), with C re-fitted at it (``refit`` with ``width``): solve,
@@ -296,6 +362,13 @@ class Phase(Protocol):
     def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step: ...
 
     def hold_until(self, ctx: Context, t: float) -> float: ...
+
+
+def _least_gap(cues: np.ndarray, b_uv: np.ndarray) -> np.ndarray:
+    """(n,) px: for each of n arm poses, the least distance between a cue's image (n, n_cam, M, 2) and B's
+    (n_cam, 2) over cameras and cues (+inf where no cue has an image)."""
+    gap = np.hypot(*np.moveaxis(cues - b_uv[None, :, None, :], -1, 0))
+    return np.min(np.where(np.isfinite(gap), gap, np.inf), axis=(1, 2))
 
 
 def _smallest_step(count: float, step: float) -> float:
@@ -409,7 +482,10 @@ class Approach:
     def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
         if ctx.latest is None or not samples:
             return Step(self.rates, self)
-        if ctx.missing >= BLIND_FRAMES:  # B hidden for longer than odometry bridges: wait for it, not blind
+        # B hidden for longer than odometry bridges: the cart waits for it, unless a cue of the arm is what
+        # hides it; the cart then drives on, on odometry, until B's image has passed the cue (it is the cart's
+        # motion that brought B behind the arm, and standing would keep it there).
+        if ctx.missing >= BLIND_FRAMES and not ctx.behind_arm(enc):
             self.rates = np.zeros(2)
             return Step(NO_RATES, self)
         view = ctx.view(ctx.compensated_target(ctx.latest, enc))
@@ -464,7 +540,7 @@ def change_side(ctx: Context, t: float, enc: Encoders, goal: float) -> Phase | N
     back = ctx.back_off_m()
     if back > 0.0 and not math.isfinite(ctx.motion.r):
         return None
-    ctx.rest = ctx.rest_for(goal)
+    ctx.rest, ctx.below = ctx.rest_for(goal), goal < 0.0
     ctx.changed_side = True
     if back == 0.0:
         return Swing.start(ctx, t, Look)
@@ -553,6 +629,8 @@ class Look:
 
     def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
         _add_target_frames(self.frames, samples, since=self.t0 + SETTLE_S)
+        if ctx.missing >= BLIND_FRAMES:
+            ctx.keep_view_clear(t, enc)  # the standing cart's B may be behind the resting arm's cues
         if self.frames.n < self._frames_needed(ctx):
             return Step(NO_RATES, self)
         cfg = ctx.cfg
@@ -692,6 +770,8 @@ class IdentifyLook:
 
     def update(self, ctx: Context, t: float, enc: Encoders, samples: Sequence[VisualSample]) -> Step:
         _add_target_frames(self.frames, samples, since=self.t0 + SETTLE_S)
+        if ctx.missing >= BLIND_FRAMES:
+            ctx.keep_view_clear(t, enc)  # as a look's (``Look``)
         if self.frames.n < ctx.cfg.average_frames:
             return Step(NO_RATES, self)
         p = ctx.est.locate(self.frames.mean)

@@ -25,8 +25,10 @@ from ncsm.geometry import world_to_cart_point
 from ncsm.jit import kernel
 from ncsm.kinematics import link_points
 from ncsm.scenario import Arm, Camera, Target, Vision
-from ncsm.sensors.camera import CameraModel, camera_table, project_points
+from ncsm.sensors.camera import CAM_F, CAM_P, CAM_R, CameraModel, camera_table, project_points
 from ncsm.sensors.faults import SensorFaults
+
+OCCLUSION_OVERLAP_PX = 1.0  # px: a cue's image disc hides B's marker when they overlap by more (both imagers)
 
 
 class Encoders(NamedTuple):
@@ -129,12 +131,15 @@ class NoiseBlocks:
 
 
 class IdealImager:
-    """Exact pinhole projection of the true points + Gaussian centroid noise + dropout."""
+    """Exact pinhole projection of the true points + Gaussian centroid noise + dropout; with ``arm_occludes``
+    B is missing in a camera where a cue's image disc overlaps the marker's (``_hide_target``)."""
 
     def __init__(self, cameras: tuple[Camera, ...], vision: Vision, rng: np.random.Generator) -> None:
         self._cams = camera_table([CameraModel.from_config(c) for c in cameras])
         self._noise = vision.noise_px
         self._dropout = vision.dropout
+        # Radii of the discs that may hide B (m); a zero cue radius leaves B always in view.
+        self._radii = (vision.cue_radius if vision.arm_occludes else 0.0, vision.target_radius)
         self._draws = NoiseBlocks(rng)
 
     def move_camera(self, j: int, camera: CameraModel) -> None:
@@ -151,7 +156,7 @@ class IdealImager:
 
     def measure(self, cues_K: np.ndarray, B_K: np.ndarray, normal_K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         z, u = self._take(len(cues_K))
-        return _measure(self._cams, cues_K, B_K, z, u, self._noise, self._dropout)
+        return _measure(self._cams, cues_K, B_K, z, u, self._noise, self._dropout, *self._radii)
 
     def measure_pose(self, pose: np.ndarray, theta3: float, pivot: np.ndarray, cues_L: np.ndarray,
                      B_W: np.ndarray, normal_W: np.ndarray, scene: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -159,7 +164,7 @@ class IdealImager:
         both in one kernel call (``VisionSensor`` on flat ground, at every frame)."""
         z, u = self._take(len(cues_L))
         return _measure_pose(pose, theta3, pivot, cues_L, B_W, normal_W, scene, self._cams, z, u, self._noise,
-                             self._dropout)
+                             self._dropout, *self._radii)
 
     def _take(self, n_cues: int) -> tuple[np.ndarray, np.ndarray]:
         """A frame's draws: the noise, then the dropout draws, per camera and point (the cues, then B)."""
@@ -168,15 +173,39 @@ class IdealImager:
 
 
 @kernel
+def _hide_target(cams: np.ndarray, P: np.ndarray, uv: np.ndarray, seen: np.ndarray, cue_radius: float,
+                 target_radius: float) -> None:
+    """Mark B (the last of the points P (M + 1, 3) in K, images uv (J, M + 1, 2)) unseen in every camera where
+    a cue nearer the camera has an image disc overlapping B's by more than ``OCCLUSION_OVERLAP_PX``: the
+    discs' radii are f·radius/depth (a sphere's outline, and the marker's as if seen face on: its largest)."""
+    M = P.shape[0] - 1
+    for j in range(cams.shape[0]):
+        cam = cams[j]
+        R, p, f = cam[CAM_R:CAM_R + 9].reshape(3, 3), cam[CAM_P:CAM_P + 3], cam[CAM_F]
+        depth = np.empty(M + 1)
+        for n in range(M + 1):
+            depth[n] = R[0, 2] * (P[n, 0] - p[0]) + R[1, 2] * (P[n, 1] - p[1]) + R[2, 2] * (P[n, 2] - p[2])
+        for m in range(M):
+            if not (seen[j, M] and 0.0 < depth[m] < depth[M]):
+                continue
+            reach = f * (cue_radius / depth[m] + target_radius / depth[M]) - OCCLUSION_OVERLAP_PX
+            if math.hypot(uv[j, m, 0] - uv[j, M, 0], uv[j, m, 1] - uv[j, M, 1]) < reach:
+                seen[j, M] = False
+
+
+@kernel
 def _measure(cams: np.ndarray, cues_K: np.ndarray, B_K: np.ndarray, z: np.ndarray, u: np.ndarray, sigma: float,
-             dropout: float) -> tuple[np.ndarray, np.ndarray]:
+             dropout: float, cue_radius: float, target_radius: float) -> tuple[np.ndarray, np.ndarray]:
     """``IdealImager.measure`` with its draws given (z: 2 standard normals, u: 1 uniform per camera and
     point, the cues' and then B's): the cues' images (J, M, 2) and B's (J, 2), σ·z added, NaN where not
-    seen or dropped (two contiguous arrays: the gate and the estimator read them at every frame)."""
+    seen (outside the image, or behind a cue: ``_hide_target``) or dropped (two contiguous arrays: the gate
+    and the estimator read them at every frame)."""
     J, M = cams.shape[0], cues_K.shape[0]
     P = np.empty((M + 1, 3))
     P[:M], P[M] = cues_K, B_K
     uv, seen = _image(cams, P)
+    if cue_radius > 0.0:
+        _hide_target(cams, P, uv, seen, cue_radius, target_radius)
     out = _corrupt(uv, seen, z.reshape(J, M + 1, 2), u.reshape(J, M + 1), sigma, dropout)
     return out[:, :M].copy(), out[:, M].copy()
 
@@ -195,11 +224,12 @@ def _scene(pose: np.ndarray, theta3: float, pivot: np.ndarray, cues_L: np.ndarra
 @kernel
 def _measure_pose(pose: np.ndarray, theta3: float, pivot: np.ndarray, cues_L: np.ndarray, B_W: np.ndarray,
                   normal_W: np.ndarray, scene: np.ndarray, cams: np.ndarray, z: np.ndarray, u: np.ndarray,
-                  sigma: float, dropout: float) -> tuple[np.ndarray, np.ndarray]:
+                  sigma: float, dropout: float, cue_radius: float, target_radius: float,
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """``_scene`` into ``scene``, then ``_measure`` of it: ``IdealImager.measure_pose``."""
     _scene(pose, theta3, pivot, cues_L, B_W, normal_W, scene)
     M = cues_L.shape[0]
-    return _measure(cams, scene[:M], scene[M], z, u, sigma, dropout)
+    return _measure(cams, scene[:M], scene[M], z, u, sigma, dropout, cue_radius, target_radius)
 
 
 BodyFrame = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]

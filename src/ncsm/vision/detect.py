@@ -74,6 +74,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
 
 from ncsm.sensors.camera import CameraModel, project, undistort_normalized
+from ncsm.sensors.vision import OCCLUSION_OVERLAP_PX  # one rule for both imagers
 from ncsm.vision.render import Box, VisionError, merge_boxes
 
 Array = NDArray[np.float64]
@@ -513,7 +514,6 @@ def _find_blobs(grey: NDArray[np.uint8], region: Box, threshold: float, config: 
 GUARD = -2  # label of the pixels a dark blob's refinement ignores: the light of a bright blob beside it
 GUARD_PX = 2  # how far beyond a bright blob's thresholded pixels its blurred light still reaches
 SYMMETRY_PASSES = 2  # iterations of the marker's centroid without the reflection of a neighbour's guarded light
-OCCLUSION_OVERLAP_PX = 1.0  # a bright blob whose disc overlaps the marker's by more than this hides it
 
 
 def _guard_bright(dark: NDArray[np.int32], dark_stats: NDArray[np.int32], bright: NDArray[np.int32],
