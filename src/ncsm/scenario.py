@@ -182,7 +182,7 @@ class Vision:
     )
     cue_radius: float = fld(0.008, "m", "radius of each (spherical) visual cue on the arm", (1e-3, 0.1))
     target_radius: float = fld(
-        0.022, "m", "outer radius of the target marker (a ring on the surface, centred on B; sized by the rule of "
+        0.026, "m", "outer radius of the target marker (a ring on the surface, centred on B; sized by the rule of "
         "docs/vision.md §7)", (1e-3, 0.5)
     )
     arm_occludes: bool = fld(
