@@ -205,8 +205,9 @@ def test_a_tested_marker_outranks_a_small_ring_it_cannot_test():
 
 
 def test_default_marker_is_resolved_over_the_working_range():
-    """Marker design rule: the image of the marker's outer radius, f·R / depth, is at least the smallest
-    detected to MARKER_PRECISION_PX, for both cameras over the default working range (like the default-platform check)."""
+    """Marker design rule: the image of the marker's outer radius, f·R / depth, is comfortably (20 %) above the
+    smallest detected to MARKER_PRECISION_PX, for both cameras over the default working range (like the
+    default-platform check)."""
     sc0 = Scenario()
     cams = [CameraModel.from_config(c) for c in sc0.cameras]
     smallest = np.inf
@@ -216,6 +217,6 @@ def test_default_marker_is_resolved_over_the_working_range():
         B_K = world_to_cart(sc.start_pose, sc.target.B)
         for cam in cams:
             smallest = min(smallest, cam.focal_px * sc0.vision.target_radius / to_camera_frame(cam, B_K)[2])
-    # Measured 4.12 px with the 22 mm marker: 3 % above the rule at the far corner. A larger marker comes too near
-    # a cue of the arm at rest late in the approach (docs/vision.md §7).
-    assert smallest >= MARKER_MIN_RADIUS_PX, smallest
+    # Measured 4.87 px with the 26 mm marker: 22 % above the rule at the far corner (the 22 mm marker of before was
+    # 3 % above, 4.12 px; a larger one was lost behind the arm's cues until the maneuver kept them off B).
+    assert smallest >= 1.2 * MARKER_MIN_RADIUS_PX, smallest

@@ -268,7 +268,8 @@ def test_cue_beside_the_target_is_guarded_off_until_it_touches():
     """A cue whose image passes beside the marker's (the raised arm near B at the closest approach): its light is
     kept out of the marker's weights and window background, so the marker is found, nearly as without the cue
     (unguarded, a 2 px gap pulled it by 0.58 px); a cue whose disc overlaps the marker's (its annulus and dot
-    together) by more than OCCLUSION_OVERLAP_PX hides it."""
+    together, half-peak radii) by more than OCCLUSION_OVERLAP_PX hides it: for the default 26 mm marker (8.4 px
+    here) that is a geometric overlap between 2 and 2.5 px (22 mm: between 1.5 and 2)."""
     cam = CAMS[0]
     B_K, n_K, ray, side, tuv = marker_view(cam)
     alone = detect(frame(cam, np.zeros((0, 3)), B_K, n_K), 0, np.zeros((0, 2)), tuv).target_uv
@@ -279,10 +280,11 @@ def test_cue_beside_the_target_is_guarded_off_until_it_touches():
         cue = cam.p_KO + 1.2 * ray + (marker_px + cue_px + gap_px) * 1.2 / cam.focal_px * side
         d = detect(frame(cam, cue[None, :], B_K, n_K), 1, project(cam, cue)[0][None, :], tuv)
         errors[gap_px] = np.linalg.norm(d.target_uv - alone)
-    assert all(np.isnan(errors[g]) for g in errors if g <= -2.0), errors  # overlapping by more than 1 px: hidden
-    assert max(errors[g] for g in errors if -2.0 < g < 0.0) < 0.25, errors  # measured 0.153, 0.117, 0.083 px
-    # Measured 0.036, 0.014, 0.006, 0.003, 0.001, 0 … px from touching on (without the reflection: 0.064 px at a
-    # 0.5 px gap; the marker's centroid instead of its centre, 0.10 px touching).
+    assert all(np.isnan(errors[g]) for g in errors if g <= -3.0), errors  # overlapping by more than 1 px: hidden
+    # Measured 0.153, 0.141, 0.095, 0.041 px at −2, −1.5, −1, −0.5 px (22 mm: −2 hidden, then 0.153, 0.117, 0.083).
+    assert max(errors[g] for g in errors if -3.0 < g < 0.0 and np.isfinite(errors[g])) < 0.25, errors
+    # Measured 0.016, 0.008, 0.009, 0.001, 0 … px from touching on (22 mm: 0.036, 0.014, 0.006, 0.003, 0.001; without
+    # the reflection 0.064 px at a 0.5 px gap, the marker's centroid instead of its centre 0.10 px touching).
     assert max(errors[g] for g in errors if g >= 0.0) < 0.08, errors
     assert errors[10.0] < 1e-9, errors  # far enough for the window not to see it: the same pixels
 

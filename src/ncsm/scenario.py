@@ -186,8 +186,8 @@ class Vision:
         "docs/vision.md §7)", (1e-3, 0.5)
     )
     arm_occludes: bool = fld(
-        True, "", "ideal mode: B is missing in a camera where a cue's image disc overlaps the marker's by more than "
-        "1 px (rendered frames always occlude); false: the paper's idealisation, B always in view"
+        False, "", "ideal mode: B is missing in a camera where a cue's image disc overlaps the marker's by more than "
+        "1 px, as in rendered frames (which always occlude); false: the paper's idealisation, B always in view"
     )
     blur_px: float = fld(0.8, "px", "rendered mode: standard deviation of the Gaussian optical blur", (0.0, 20.0))
     pixel_noise: float = fld(
@@ -478,9 +478,10 @@ class Control:
         "this many frames means the camera moved: its samples are forgotten and the arm sweeps again", (1, 1000)
     )
     cue_clearance_px: float = fld(
-        40.0, "px", "least distance between a cue's image and B's the resting arm keeps while the base needs B (its "
-        "rest moves within its side of θ3*; the default clears a cue's disc and the marker's at the end of the "
-        "approach with 12 px to spare)", (0.0, 1000.0)
+        40.0, "px", "B missing with a cue's image this near where B's should be is behind the resting arm: the "
+        "approaching cart drives on past it, a standing one moves the arm's rest until every cue is this far (the "
+        "default: a cue's disc and the 26 mm marker's at the end of the approach, with ≈ 10 px to spare); 0: the "
+        "cart only waits (docs/maneuver.md)", (0.0, 1000.0)
     )
     lost_frames: int = fld(
         150, "", "consecutive frames without B in some camera before 'lost-target' (the cart waits for B meanwhile)",

@@ -83,9 +83,9 @@ COARSE = 4  # block size of the coarse image on which candidates are located
 LINE_FILL = 0.3  # a coarse component filling less of its bounding box is a line or an edge, not a blob
 # Marker design rule (docs/vision.md §7): a marker whose outer radius images to MARKER_MIN_RADIUS_PX or more is
 # found when tracked in ≥ 90 % of frames in either scene (misses are reported, never guessed), 95 % of them within
-# MARKER_PRECISION_PX of B's projection. The default marker (22 mm) meets it over the default working range with
-# 3 % to spare at its far corner (4.12 px; tests/test_vision_backgrounds.py); at 3 px the realistic scene's texture
-# hides it in ≈ 40 % of frames. A larger one meets a cue of the arm at rest late in the approach (docs/vision.md §7).
+# MARKER_PRECISION_PX of B's projection. The default marker (26 mm) meets it over the default working range with
+# 22 % to spare at its far corner (4.87 px; tests/test_vision_backgrounds.py); at 3 px the realistic scene's texture
+# hides it in ≈ 40 % of frames.
 MARKER_MIN_RADIUS_PX = 4.0
 MARKER_DOT_RATIO = 0.5  # the marker's design: radius of its bright dot / its outer radius
 MARKER_PRECISION_PX = 0.25
