@@ -100,7 +100,7 @@ class DetectorConfig:
     threshold_sigma: float = 5.0  # candidate threshold in units of the estimated noise σ
     min_contrast: float = 12.0  # grey levels: floor of the candidate threshold
     weight_fraction: float = 0.5  # centroid weights: contrast minus this × the candidate threshold
-    max_feature_radius_px: float = 24.0  # largest cue or marker image radius (22 mm at 0.92 m): the background's scale
+    max_feature_radius_px: float = 24.0  # largest cue or marker image radius (26 mm at 1.08 m; B ends ≥ 1.1 m off: 23.3 px)
     min_fill: float = 0.6  # cues: least area above half peak / area of the ellipse of the weighted second moments
     max_fill: float = 1.6  # cues: largest such ratio (a uniform disc: ≈ 1; a ring, a cross or an L: far off)
     min_target_radius_px: float = 1.0  # target: smallest equivalent radius of the dark annulus
