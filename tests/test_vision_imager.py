@@ -10,6 +10,8 @@ import pytest
 from ncsm.geometry import rot_z, world_to_cart
 from ncsm.sensors.camera import project
 from ncsm.vision import RenderedImager, VisionError, draw_detections
+from ncsm.vision.detect import Detection
+from ncsm.vision.imager import Tracking, _predict, _Track, _update
 from test_vision_scenes import CAMS, LIMITS, SC, V, cues_at
 
 N_CAM = len(CAMS)
@@ -144,3 +146,26 @@ def test_bad_cue_array_raises():
     _, B_K, n_K = next(sequence(1))
     with pytest.raises(VisionError):
         imager.measure(np.zeros(3), B_K, n_K)
+
+
+def test_a_target_found_again_by_search_restarts_its_track():
+    """B lost for longer than ``max_coast`` is searched for without a prediction while its old estimate coasts
+    on; when the search finds it, the track restarts there at rest, as a geometrically found cue's does: a step
+    from the coasted estimate is no velocity. (Default-sweep trial 100, realistic scene: a 2000 px step became
+    the target's velocity, its prediction and search window ran off to 1e75 px, and B stayed lost.)"""
+    tracking = Tracking()
+    coasted = _Track(uv=np.array([[100.0, 100.0], [2117.0, 1844.0]]), velocity=np.array([[0.0, 0.0], [260.0, 190.0]]),
+                     age=np.array([0, tracking.max_coast + 1]))
+    _, _, predicted_target = _predict(coasted, 1, tracking)
+    assert predicted_target is None  # lost: searched for
+    found = Detection(cues_uv=np.array([[100.0, 100.0]]), target_uv=np.array([560.5, 705.5]), cue_blobs=(0,),
+                      target_blob=1, blobs=(), predicted_cues_uv=np.array([[100.0, 100.0]]),
+                      predicted_target_uv=np.full(2, np.nan), noise_sigma=2.0)
+    track = _update(coasted, found, True, predicted_target is not None)
+    np.testing.assert_array_equal(track.uv[1], [560.5, 705.5])  # a copy of the sighting
+    np.testing.assert_array_equal(track.velocity[1], [0.0, 0.0])
+    _, _, predicted_target = _predict(track, 1, tracking)
+    np.testing.assert_array_equal(predicted_target, [560.5, 705.5])  # where it was found, not 1e3 px beyond
+    # Tracked (gated) sightings keep the constant-velocity step.
+    moved = replace(found, target_uv=np.array([563.5, 709.5]))
+    np.testing.assert_allclose(_update(track, moved, True, True).velocity[1], [3.0, 4.0])

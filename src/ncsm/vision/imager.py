@@ -167,7 +167,7 @@ class RenderedImager:
                 cues_uv = correct_sphere_offsets(
                     cam, cues_uv, sphere_half_angle_from_size(cam, cues_uv, detection.cues_radius_px)
                 )
-            self._tracks[k] = _update(track, detection, pred_cues is not None)
+            self._tracks[k] = _update(track, detection, pred_cues is not None, pred_target is not None)
             frames.append(Frame(image=image, detection=detection, cues_uv=cues_uv))
         self._last = tuple(frames)
         return np.stack([f.cues_uv for f in frames]), np.stack([f.detection.target_uv for f in frames])
@@ -192,13 +192,17 @@ def _predict(track: _Track | None, M: int, tracking: Tracking) -> tuple[np.ndarr
     return (None if cues_lost else guess[:M]), gates, (None if target_lost else guess[M])
 
 
-def _update(track: _Track | None, detection: Detection, gated: bool) -> _Track:
+def _update(track: _Track | None, detection: Detection, gated: bool, target_gated: bool) -> _Track:
     """The track after a frame (constant velocity per frame).
 
     Seen features: position = detection, velocity = its step from the previous
     estimate. Unseen cues coast with the mean velocity of the cues seen in this
     frame (the arm moves them together), or their own if none; an unseen target
-    coasts with its own. Cues associated geometrically (not gated) restart.
+    coasts with its own. Cues associated geometrically (``gated`` False) restart, and
+    so does a target searched for without a prediction (``target_gated`` False): its
+    old estimate had coasted on, and a step from it to a new sighting is no velocity
+    (default-sweep trial 100 on the realistic scene took one of 2000 px, and its
+    prediction, and with it the search window, ran off to 1e75 px).
     """
     found = np.vstack([detection.cues_uv, detection.target_uv[None, :]])
     n = len(found)
@@ -207,6 +211,8 @@ def _update(track: _Track | None, detection: Detection, gated: bool) -> _Track:
     uv, velocity, age = track.uv.copy(), track.velocity.copy(), track.age.copy()
     if not gated:
         uv[:-1], velocity[:-1], age[:-1] = np.nan, 0.0, 0
+    if not target_gated:
+        uv[-1], velocity[-1], age[-1] = np.nan, 0.0, 0
     seen = np.all(np.isfinite(found), axis=1)
     stepped = seen & np.all(np.isfinite(uv), axis=1)
     velocity[stepped] = found[stepped] - uv[stepped]
