@@ -258,17 +258,18 @@ class Context:
                     probe_clearance_angle(goal, 1.0, self.belief.arm.length, REST_CLEARANCE_M))
         return max(goal + above, lo), hi
 
-    def cue_gap(self, enc: Encoders) -> tuple[float, np.ndarray, np.ndarray]:
+    def cue_gap(self, enc: Encoders) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         """How near (px) a cue's image comes to where B's is now (the latest sighting moved by the wheel
         turns since) in any camera, with the cues' images now (n_cam, M, 2) (their tracks in ``gate``; the
-        model's where a cue has none) and the model's (``est.cue_images``); +inf before B is located."""
+        model's where a cue has none), the model's (``est.cue_images``) and B's (n_cam, 2); +inf before B is
+        located."""
         if self.latest is None or self.p_KB is None:
-            return math.inf, np.empty(0), np.empty(0)
+            return math.inf, np.empty(0), np.empty(0), np.empty(0)
         model = self.est.cue_images(np.array([enc.theta3]))[0]
         tracked = self.gate.predict(enc.theta3)
         now = np.where(np.isfinite(tracked), tracked, model)
         b = self.compensated_target(self.latest, enc)
-        return float(_least_gap(now[None], b)[0]), now, model
+        return float(_least_gap(now[None], b)[0]), now, model, b
 
     def behind_arm(self, enc: Encoders) -> bool:
         """Whether B's image is where the arm's cues would hide it (``cue_gap`` below ``cue_clearance_px``)."""
@@ -285,15 +286,14 @@ class Context:
         if self.asides >= MAX_ASIDES or not at_rest:
             return False
         clearance = self.cfg.cue_clearance_px
-        gap, now, model = self.cue_gap(enc)
+        gap, now, model, b = self.cue_gap(enc)
         if gap >= clearance:
             return False
         low, high = self.rest_range()
         if low > high:
             return False
         candidates = np.linspace(low, high, max(2, math.ceil((high - low) / math.radians(CLEAR_STEP_DEG)) + 1))
-        gaps = _least_gap(now[None] + self.est.cue_images(candidates) - model[None],
-                          self.compensated_target(self.latest, enc))
+        gaps = _least_gap(now[None] + self.est.cue_images(candidates) - model[None], b)
         if (clear := np.flatnonzero(gaps >= clearance)).size:
             choice = clear[np.argmin(np.abs(candidates[clear] - self.rest))]
         elif gaps.max() > gap:
