@@ -18,7 +18,7 @@ from scipy.ndimage import label
 from ncsm.geometry import world_to_cart
 from ncsm.kinematics import arm_points
 from ncsm.plant import make_terrain
-from ncsm.plant.mjcf import HIDDEN_GROUP, scene_assets
+from ncsm.plant.mjcf import HIDDEN_GROUP, MARKER_RELIEF, scene_assets
 from ncsm.plant.mujoco_plant import MujocoPlant  # sets MUJOCO_GL before MuJoCo is imported
 from ncsm.scenario import Camera, Scenario
 from ncsm.sensors.camera import CameraModel, project
@@ -124,6 +124,34 @@ def test_principal_point_and_image_axes():
         plant.close()
 
 
+@pytest.mark.parametrize("scene", ["uniform", "realistic"])
+def test_marker_centre_face_is_b_plane_and_what_is_drawn_steps_back(scene):
+    """B's image is taken from the marker's white centre, so its face is B's plane (where the tip meets the
+    contact wall); the ring and the drawn wall lie behind it in that order, each by MARKER_RELIEF or more (a
+    marker standing 1 mm proud stopped the tip 1 mm short). Offsets along n of each geom's face toward the
+    cameras, in m."""
+    sc = replace(SC, vision=replace(SC.vision, scene=scene))
+    plant = MujocoPlant(sc, 1e-3, sc.start_pose, 0.0)
+    model = mujoco.MjModel.from_xml_string(plant.xml, scene_assets(sc))
+    plant.close()
+    n = np.asarray(sc.target.normal, dtype=float) / np.linalg.norm(sc.target.normal)
+    B = np.asarray(sc.target.B, dtype=float)
+
+    def face(name: str) -> float:
+        g = model.geom(name)
+        kind = model.geom_type[g.id]  # half thickness along n: a box's 3rd size, a cylinder's 2nd, a plane none
+        thickness = {int(mujoco.mjtGeom.mjGEOM_BOX): model.geom_size[g.id][2],
+                     int(mujoco.mjtGeom.mjGEOM_CYLINDER): model.geom_size[g.id][1]}.get(int(kind), 0.0)
+        return float((model.geom_pos[g.id] - B) @ n + thickness)
+
+    assert face("wall") == pytest.approx(0.0, abs=1e-12)
+    assert face("marker_centre") == pytest.approx(0.0, abs=1e-12)
+    assert face("marker_ring") == pytest.approx(-MARKER_RELIEF, abs=1e-12)
+    drawn = face("wall_face") if scene == "realistic" else face("wall_look")
+    assert drawn == pytest.approx(-2.0 * MARKER_RELIEF, abs=1e-12)
+    assert model.geom_group[model.geom("wall").id] == HIDDEN_GROUP
+
+
 @pytest.mark.parametrize("terrain_m", [0.0, 0.01])
 def test_realistic_scene_renders_and_its_contact_wall_is_b_plane(terrain_m):
     """The realistic scene in MuJoCo (flat, and on a height field): the wall's face is textured (its grey varies
@@ -139,7 +167,7 @@ def test_realistic_scene_renders_and_its_contact_wall_is_b_plane(terrain_m):
     wall = model.geom("wall")
     n = np.asarray(sc.target.normal, dtype=float) / np.linalg.norm(sc.target.normal)
     np.testing.assert_allclose(model.geom_pos[wall.id] + n * model.geom_size[wall.id][2], sc.target.B, atol=1e-12)
-    assert model.geom_group[wall.id] == HIDDEN_GROUP  # not drawn: the textured plane through B is
+    assert model.geom_group[wall.id] == HIDDEN_GROUP  # not drawn: the textured plane just behind B's is
     for i, cam in enumerate(sc.cameras):
         grey, plain = plant.render_grey(i, link=False), flat.render_grey(i, link=False)
         cam_model = CameraModel.from_config(cam)

@@ -186,7 +186,8 @@ def test_distractors_of_the_wrong_size_or_shape_are_rejected():
 def test_a_tested_marker_outranks_a_small_ring_it_cannot_test():
     """Searched without predictions, a ring decal imaged below ``resolved_target_px`` (its hole, 0.25 of it, too
     small to test) beside the marker, resolved and with its dot tested: the marker is chosen (before, both were
-    rivals and the target missing: trial 10 of the MuJoCo realistic sweep). Two untested rings leave it missing."""
+    rivals and the target missing: trial 10 of the MuJoCo realistic sweep). A marker too small to resolve in the
+    tested one's place is chosen too, its dot seen (the next test)."""
     yy, xx = np.mgrid[0:240, 0:320].astype(np.float32)
 
     def ring(background, cx, cy, r, hole):
@@ -201,6 +202,29 @@ def test_a_tested_marker_outranks_a_small_ring_it_cannot_test():
         assert d.blobs[d.target_blob].radius_px >= DEFAULT_CONFIG.resolved_target_px  # measured 5.8 px; the decal 3.7
         np.testing.assert_allclose(d.target_uv, project(SMALL, B_K)[0], atol=0.1)  # measured ≤ 0.05 px
     ring(background, 180.0, 110.0, 4.0, 0.5)  # a marker too small to resolve, in the place of the tested one
+    np.testing.assert_allclose(detect(frame(SMALL, np.zeros((0, 3)), background, seed=0), 0).target_uv, [180.0, 110.0],
+                               atol=0.1)  # measured 0.02 px
+
+
+def test_a_marker_whose_dot_is_seen_outranks_a_ring_whose_hole_is_not():
+    """Searched without predictions, both below ``resolved_target_px``: the marker (4.3 px, its dot seen as a blob)
+    and a ring decal of its size whose hole is no brighter than the wall (as the realistic wall's ring decals are
+    once the texture's blur has filled their small holes). The marker is chosen (before, both were rivals and B
+    was never found: trials 173 and 193 of the realistic sweep); two such decals leave the target missing."""
+    yy, xx = np.mgrid[0:240, 0:320].astype(np.float32)
+
+    def ring(background, cx, cy):
+        for radius, level in ((4.5, 25.0), (1.6, 110.0)):
+            background += np.clip(radius + 0.5 - np.hypot(xx - cx, yy - cy), 0.0, 1.0) * (level - background)
+
+    background = np.full((240, 320), 110.0, np.float32)
+    ring(background, 60.0, 120.0)
+    B_K = cue_in_front(SMALL, (180.3, 110.6), 1.0)
+    for seed in range(3):
+        d = detect(frame(SMALL, np.zeros((0, 3)), background, B_K, seed=seed, target_radius=0.018), 0)
+        assert d.blobs[d.target_blob].radius_px < DEFAULT_CONFIG.resolved_target_px  # measured 4.3 px
+        np.testing.assert_allclose(d.target_uv, project(SMALL, B_K)[0], atol=0.15)  # measured ≤ 0.06 px
+    ring(background, 180.0, 110.0)  # a second decal where the marker was
     assert np.isnan(detect(frame(SMALL, np.zeros((0, 3)), background, seed=0), 0).target_uv).all()
 
 
@@ -220,3 +244,22 @@ def test_default_marker_is_resolved_over_the_working_range():
     # Measured 4.87 px with the 26 mm marker: 22 % above the rule at the far corner (the 22 mm marker of before was
     # 3 % above, 4.12 px; a larger one was lost behind the arm's cues until the maneuver kept them off B).
     assert smallest >= 1.2 * MARKER_MIN_RADIUS_PX, smallest
+
+
+def test_a_marker_on_a_textured_wall_is_read_against_the_wall_around_it():
+    """Close range (B 0.75 m ahead, the marker ≈ 18 px in radius), noise-free, 6 realistic walls × 2 heights × both
+    default cameras: B's image within 0.15 px (mean 0.08) of the projection; on a flat wall within 0.008 px. The
+    marker's centre comes from coverages (inside the marker a pixel weighs 1 whatever the wall): with contrasts
+    against the morphological background, measured 0.435 px at most, mean 0.10, and 0.012 px on the flat wall."""
+    cams = [CameraModel.from_config(c) for c in SC.cameras]
+    errors: dict[str, list[float]] = {"texture": [], "flat": []}
+    for seed, cam, height in itertools.product(range(6), cams, (0.30, 0.45)):
+        B_K = np.array([0.75, 0.0, height])
+        background = SceneRenderer(cam, build_scene(height, seed)).background(B_K, NORMAL)
+        for name, wall in (("texture", background), ("flat", np.full_like(background, float(np.median(background))))):
+            image = render_frame(cam, np.zeros((0, 3)), V.cue_radius, B_K, NORMAL, V.target_radius, V.blur_px, 0.0,
+                                 np.random.default_rng(0), Exposure(), background=wall)
+            d = detect(image, 0, np.zeros((0, 2)), project(cam, B_K)[0] + 1.0)
+            errors[name].append(float(np.linalg.norm(d.target_uv - project(cam, B_K)[0])))
+    assert max(errors["texture"]) < 0.15 and np.mean(errors["texture"]) < 0.08, errors  # measured 0.108, 0.054
+    assert max(errors["flat"]) < 0.008, errors  # measured 0.005

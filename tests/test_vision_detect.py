@@ -264,6 +264,24 @@ def test_occluded_target_is_reported_missing():
     assert np.isnan(d.target_uv).all()
 
 
+def test_a_cue_inside_the_marker_off_its_centre_hides_it():
+    """A cue's image inside the marker's (a resolved 8.4 px marker, a 3.2 px cue 0.35 and 0.5 of its radius off
+    the centre, across and along the image rows): the marker's dot and disc are no longer concentric
+    (``max_eccentricity``) and B is missing, where it was 1.4 px off at 0.35; on the centre it is found."""
+    cam = CAMS[0]
+    B_K, n_K, ray, side, tuv = marker_view(cam)
+    up = np.cross(side, ray)
+    depth = 0.8 * to_camera_frame(cam, B_K)[2]
+    marker_px = cam.focal_px * V.target_radius / to_camera_frame(cam, B_K)[2]
+    for frac, direction in itertools.product((0.0, 0.35, 0.5), (side, up)):
+        cue = cam.p_KO + depth * ray + frac * marker_px * depth / cam.focal_px * direction
+        d = detect(frame(cam, cue[None, :], B_K, n_K), 1, project(cam, cue)[0][None, :], tuv)
+        if frac == 0.0:
+            assert np.linalg.norm(d.target_uv - tuv) < 0.05  # measured 0.004 px: concentric with the dot
+        else:
+            assert np.isnan(d.target_uv).all(), (frac, d.target_uv - tuv)
+
+
 def test_cue_beside_the_target_is_guarded_off_until_it_touches():
     """A cue whose image passes beside the marker's (the raised arm near B at the closest approach): its light is
     kept out of the marker's weights and window background, so the marker is found, nearly as without the cue

@@ -10,7 +10,7 @@ import pytest
 from ncsm.geometry import rot_z, world_to_cart
 from ncsm.sensors.camera import project
 from ncsm.vision import RenderedImager, VisionError, draw_detections
-from ncsm.vision.detect import Detection
+from ncsm.vision.detect import Blob, Detection
 from ncsm.vision.imager import Tracking, _predict, _Track, _update
 from test_vision_scenes import CAMS, LIMITS, SC, V, cues_at
 
@@ -158,8 +158,10 @@ def test_a_target_found_again_by_search_restarts_its_track():
                      age=np.array([0, tracking.max_coast + 1]))
     _, _, predicted_target = _predict(coasted, 1, tracking)
     assert predicted_target is None  # lost: searched for
+    cue = Blob(uv=np.array([100.0, 100.0]), polarity=1, flux=1e3, peak=100.0, radius_px=5.0, aspect=1.0, fill=1.0,
+               centre_contrast=100.0, box=(95, 95, 106, 106), truncated=False)
     found = Detection(cues_uv=np.array([[100.0, 100.0]]), target_uv=np.array([560.5, 705.5]), cue_blobs=(0,),
-                      target_blob=1, blobs=(), predicted_cues_uv=np.array([[100.0, 100.0]]),
+                      target_blob=-1, blobs=(cue,), predicted_cues_uv=np.array([[100.0, 100.0]]),
                       predicted_target_uv=np.full(2, np.nan), noise_sigma=2.0)
     track = _update(coasted, found, True, predicted_target is not None)
     np.testing.assert_array_equal(track.uv[1], [560.5, 705.5])  # a copy of the sighting
@@ -169,3 +171,48 @@ def test_a_target_found_again_by_search_restarts_its_track():
     # Tracked (gated) sightings keep the constant-velocity step.
     moved = replace(found, target_uv=np.array([563.5, 709.5]))
     np.testing.assert_allclose(_update(track, moved, True, True).velocity[1], [3.0, 4.0])
+
+
+def blob_at(uv, radius_px: float) -> Blob:
+    """A bright cue-like blob at ``uv`` (px) of ``radius_px``."""
+    u, v = (int(round(x)) for x in uv)
+    r = int(np.ceil(radius_px))
+    return Blob(uv=np.asarray(uv, dtype=float), polarity=1, flux=1e3, peak=100.0, radius_px=radius_px, aspect=1.0,
+                fill=1.0, centre_contrast=100.0, box=(u - r, v - r, u + r + 1, v + r + 1), truncated=False)
+
+
+def test_a_cue_seen_again_after_coasting_moves_with_the_others_and_keeps_its_size():
+    """Two cues merged for some frames (both unseen) and coasted; seen again 12 px from where they coasted to, they
+    take the mean velocity of the cue seen in consecutive frames, not that 12 px step (trial 59 of the realistic
+    sweep: the step sent one cue's gate past its own blob onto its neighbour's). Each cue's radius when last seen
+    is kept for the next frame's size test."""
+    coasted = _Track(uv=np.array([[100.0, 200.0], [120.0, 210.0], [110.0, 150.0], [400.0, 300.0]]),
+                     velocity=np.array([[0.0, -10.0], [0.0, -10.0], [0.0, -10.0], [0.0, 0.0]]),
+                     age=np.array([4, 4, 0, 0]), radius=np.array([7.0, 6.7, 6.3]))
+    seen = np.array([[100.0, 212.0], [120.0, 214.0], [110.0, 141.0]])  # cue 2 moved 9 px up since last frame
+    found = Detection(cues_uv=seen, target_uv=np.array([400.0, 300.0]), cue_blobs=(0, 1, 2), target_blob=-1,
+                      blobs=(blob_at(seen[0], 7.1), blob_at(seen[1], 6.6), blob_at(seen[2], 6.3)),
+                      predicted_cues_uv=coasted.uv[:3] + coasted.velocity[:3], predicted_target_uv=coasted.uv[3],
+                      noise_sigma=2.0)
+    track = _update(coasted, found, True, True)
+    np.testing.assert_allclose(track.velocity[:3], [[0.0, -9.0]] * 3)  # cue 2's step, for all three
+    np.testing.assert_allclose(track.radius, [7.1, 6.6, 6.3])
+    predicted, _, _ = _predict(track, 3, Tracking())
+    np.testing.assert_allclose(predicted, seen + [0.0, -9.0])
+
+
+def test_a_blob_of_another_size_is_not_the_cue_it_is_near():
+    """Tracked with each cue's expected radius, a fragment of half a cue's size beside its prediction is not that
+    cue (it is missing); a blob of its size is, and without expected radii the fragment is taken."""
+    cam = CAMS[0]
+    from ncsm.vision import detect, render_frame
+
+    P = cues_at(0.4)[:1]
+    uv = project(cam, P)[0]
+    image = render_frame(cam, P, V.cue_radius, None, None, V.target_radius, V.blur_px, 0.0, np.random.default_rng(0))
+    radius = detect(image, 1, uv + 0.5).cues_radius_px[0]
+    small = render_frame(cam, P, 0.5 * V.cue_radius, None, None, V.target_radius, V.blur_px, 0.0,
+                         np.random.default_rng(0))
+    assert np.isfinite(detect(small, 1, uv + 0.5).cues_uv).all()  # no size expected: taken
+    assert np.isnan(detect(small, 1, uv + 0.5, cue_radii_px=[radius]).cues_uv).all()
+    np.testing.assert_allclose(detect(image, 1, uv + 0.5, cue_radii_px=[radius]).cues_uv, uv, atol=0.1)

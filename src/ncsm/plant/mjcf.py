@@ -78,8 +78,8 @@ MAST_DROP = 0.05  # m, the crossbar's height below the lowest camera
 HOUSING_HALF_SIZE = 0.02  # m, camera housings: cubes behind the optical centres
 WALL_HALF_SIZE = (2.5, 2.0, 0.05)  # m, half extents along t1 (horizontal), t2, n (thickness)
 MARKER_CENTRE_FRACTION = 0.5  # radius of the marker's white centre / vision.target_radius
-MARKER_RELIEF = 5e-4  # m, each marker layer stands this far proud of the one below
-TEXTURE_SETBACK = 1e-3  # m, realistic scene: the wall box behind its textured face (no depth fighting)
+MARKER_RELIEF = 5e-4  # m, the marker's layers and the drawn wall step back from B's plane by this much each
+TEXTURE_SETBACK = 1e-3  # m, realistic scene: the drawn wall box behind its textured face (no depth fighting)
 PIXEL_PITCH = 1e-6  # m, nominal sensor pixel (MuJoCo's intrinsics need a sensor size; only focal_px matters)
 HFIELD_POINTS_PER_WAVELENGTH = 40  # uneven ground: height-field samples per ``terrain_wavelength_m`` (2.5 cm at 1 m)
 HFIELD_MAX_POINTS = 801  # per side; a larger area gets a coarser grid
@@ -91,7 +91,7 @@ HEADLIGHT_DIFFUSE = 0.25  # realistic scene: the headlight's diffuse part (its a
 WALL_TEXTURE, FLOOR_TEXTURE = "wall.png", "floor.png"  # realistic scene: names of scene_assets' files
 FLOOR_TILE_M = 4.0  # m, period of the realistic scene's floor texture
 OFFSCREEN_SAMPLES = 4  # multisample anti-aliasing of the offscreen frames
-HIDDEN_GROUP = 3  # MuJoCo geom group not drawn by default (the realistic scene's contact wall)
+HIDDEN_GROUP = 3  # MuJoCo geom group not drawn by default (the wall's contact box)
 LINK_GROUP = 2  # MuJoCo geom group of the drawn arm link, so that frames can be rendered without it
 
 # Colours (RGBA) as the cameras see them; cues and the marker centre are emissive white.
@@ -221,11 +221,14 @@ def _add(parent: ET.Element, tag: str, **attrs: object) -> ET.Element:
 
 
 def _wall(world: ET.Element, scenario: Scenario) -> None:
-    """The wall (a box whose face through B has normal n) and the marker discs on its face.
+    """The wall (a box whose face through B has normal n) and the marker discs on it.
 
-    Realistic scene: the wall's contact box is not drawn (``HIDDEN_GROUP``); a drawn copy stands
-    TEXTURE_SETBACK behind it and a visual plane through B carries the wall's texture (``scene_assets``),
-    so the tip meets the wall at B's plane in either scene.
+    The wall's contact box is not drawn (``HIDDEN_GROUP``): the tip meets it at B's plane. What the cameras
+    see steps back from that plane, so that the marker's white centre, the feature that makes B's image, has
+    its face on B's plane: the dark ring MARKER_RELIEF behind it, the drawn wall 2·MARKER_RELIEF behind (each
+    layer in front of the next, no depth fighting). A marker standing proud of the wall put the measured B
+    in front of the true one (the tip stopped ≈ 1 mm short). Realistic scene: a visual plane there carries
+    the wall's texture (``scene_assets``) and the drawn box stands TEXTURE_SETBACK behind that plane.
     """
     n, t1, t2 = target_frame(scenario.target.normal)
     B = scenario.target.B
@@ -233,16 +236,18 @@ def _wall(world: ET.Element, scenario: Scenario) -> None:
     half = np.array(WALL_HALF_SIZE)
     radius = scenario.vision.target_radius
     _add(world, "geom", name="wall", type="box", size=half, pos=B - n * half[2], xyaxes=axes, rgba=WALL_RGBA,
-         conaffinity=1 | ARM_CONTACT_BIT, group=0 if scenario.vision.scene == "uniform" else HIDDEN_GROUP)
+         conaffinity=1 | ARM_CONTACT_BIT, group=HIDDEN_GROUP)
+    face = B - n * (2.0 * MARKER_RELIEF)
+    setback = TEXTURE_SETBACK if scenario.vision.scene == "realistic" else 0.0
+    _add(world, "geom", name="wall_look", class_="visual", type="box", size=half,
+         pos=face - n * (half[2] + setback), xyaxes=axes, rgba=WALL_RGBA)
     if scenario.vision.scene == "realistic":
-        _add(world, "geom", name="wall_look", class_="visual", type="box", size=half,
-             pos=B - n * (half[2] + TEXTURE_SETBACK), xyaxes=axes, rgba=WALL_RGBA)
-        _add(world, "geom", name="wall_face", class_="visual", type="plane", size=[half[0], half[1], 1.0], pos=B,
+        _add(world, "geom", name="wall_face", class_="visual", type="plane", size=[half[0], half[1], 1.0], pos=face,
              xyaxes=axes, material="wall")
     _add(world, "geom", name="marker_ring", class_="visual", type="cylinder", size=[radius, 0.5 * MARKER_RELIEF],
-         pos=B + n * (0.5 * MARKER_RELIEF), xyaxes=axes, rgba=BLACK_RGBA)
+         pos=B - n * (1.5 * MARKER_RELIEF), xyaxes=axes, rgba=BLACK_RGBA)
     _add(world, "geom", name="marker_centre", class_="visual", type="cylinder",
-         size=[MARKER_CENTRE_FRACTION * radius, 0.5 * MARKER_RELIEF], pos=B + n * (1.5 * MARKER_RELIEF), xyaxes=axes,
+         size=[MARKER_CENTRE_FRACTION * radius, 0.5 * MARKER_RELIEF], pos=B - n * (0.5 * MARKER_RELIEF), xyaxes=axes,
          material="glow")
 
 

@@ -88,6 +88,7 @@ LINE_FILL = 0.3  # a coarse component filling less of its bounding box is a line
 # hides it in ≈ 40 % of frames.
 MARKER_MIN_RADIUS_PX = 4.0
 MARKER_DOT_RATIO = 0.5  # the marker's design: radius of its bright dot / its outer radius
+MARKER_EDGE_PX = 2  # how far a resolved marker's dot's blurred edge reaches into its ring (< ring width 2.5 px)
 MARKER_PRECISION_PX = 0.25
 MAX_RESCALE = 4.0  # largest rescaling of a bright blob's contrast (where its surround is nearly as bright)
 MAD_SIGMA = 1.4826  # σ of a normal distribution per median absolute deviation
@@ -113,6 +114,9 @@ class DetectorConfig:
     target_centre_ratio: float = 0.75  # target centre must be brighter than −ratio × its darkness (a dark disc: −1)
     target_dot_ratio: tuple[float, float] = (0.4, 0.8)  # dot radius / annulus radius (marker: 0.58), when resolved:
     resolved_target_px: float = 5.0  # annulus radius from which the dot's proportion is tested
+    # A resolved marker's dot and disc are concentric but for perspective (measured ≤ 0.45 px at 20.6 px radius,
+    # 0.022 × radius); farther apart, something bright lies over it and it is reported missing.
+    max_eccentricity: tuple[float, float] = (0.2, 0.03)  # px + fraction of the radius
     gate_px: float = 10.0  # cue gate around a prediction
     target_gate_px: float = 40.0  # target gate around a prediction
     tip_direction_uv: tuple[float, float] = (0.0, -1.0)  # rough image direction from the first cue to the last
@@ -153,6 +157,7 @@ class Blob:
     centre_contrast: float  # signed I − background at the centroid (3×3 mean)
     box: Box  # component bounding box [x0, x1) × [y0, y1)
     truncated: bool  # touches the frame or search-region edge
+    eccentricity_px: float = 0.0  # a resolved marker: its dot's centroid from its disc's (0 when not measured)
 
 
 @dataclass(frozen=True)
@@ -186,13 +191,17 @@ def detect(
     predicted_target_uv: ArrayLike | None = None,
     config: DetectorConfig = DEFAULT_CONFIG,
     cue_gates_px: ArrayLike | None = None,
+    cue_radii_px: ArrayLike | None = None,
 ) -> Detection:
     """Detect the ``n_cues`` cues (in link order) and the target marker in an 8-bit frame.
 
     predicted_cues_uv (n_cues, 2) px gates the cue association (a NaN row: that
     cue is not looked for); None: the cues are associated by their chain geometry.
     cue_gates_px (n_cues,) overrides ``config.gate_px`` per cue (a tracker widens
-    the gate of a cue it has not seen for a while). predicted_target_uv (2,) px
+    the gate of a cue it has not seen for a while); cue_radii_px (n_cues,) the
+    image radius each cue is expected to have (NaN: any): a blob more than
+    ``chain_size_ratio`` times larger or smaller is not that cue (a fragment of two
+    merged cues is not one of them). predicted_target_uv (2,) px
     gates the target. With both predictions only windows around them are
     searched (each gate plus the largest feature radius); otherwise the whole
     frame. Raises VisionError on a bad frame or shape.
@@ -203,6 +212,9 @@ def detect(
     gates = np.full(n_cues, config.gate_px) if cue_gates_px is None else np.asarray(cue_gates_px, dtype=float)
     if gates.shape != (n_cues,):
         raise VisionError(f"cue_gates_px must have shape ({n_cues},), got {gates.shape}")
+    radii = np.full(n_cues, np.nan) if cue_radii_px is None else np.asarray(cue_radii_px, dtype=float)
+    if radii.shape != (n_cues,):
+        raise VisionError(f"cue_radii_px must have shape ({n_cues},), got {radii.shape}")
     sigma = estimate_noise(grey)
     threshold = max(config.threshold_sigma * sigma, config.min_contrast)
     if pred_cues is not None and pred_target is not None:  # tracking: only the gates need looking at
@@ -213,7 +225,7 @@ def detect(
     target_blob, dots = _choose_target(blobs, pred_target, config)
     candidates = [i for i, b in enumerate(blobs) if i not in dots and _is_cue(b, config)]
     if pred_cues is not None:
-        cue_blobs = _assign(blobs, candidates, pred_cues, gates, config.gate_px)
+        cue_blobs = _assign(blobs, candidates, pred_cues, gates, config.gate_px, radii, config.chain_size_ratio)
     else:
         cue_blobs = _chain(blobs, candidates, n_cues, config)
     cues_uv = np.array([blobs[i].uv if i >= 0 else (np.nan, np.nan) for i in cue_blobs], dtype=float).reshape(n_cues, 2)
@@ -590,6 +602,79 @@ def _border(a: NDArray) -> NDArray:
     return np.concatenate([a[0], a[-1], a[1:-1, 0], a[1:-1, -1]])
 
 
+def _border_plane(win: NDArray, usable: NDArray[np.bool_], level: float) -> NDArray:
+    """The plane a + b·x + c·y (grey levels over the window's pixels) fitted to its usable border pixels.
+
+    Robust to a feature crossing the border: pixels farther than 3 robust σ (at least 1 grey level) from a
+    first least-squares fit are left out of the second. Too few pixels: the flat ``level``.
+    """
+    h, w = win.shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(float)
+    on = np.zeros((h, w), bool)
+    on[0], on[-1], on[:, 0], on[:, -1] = True, True, True, True
+    on &= usable
+    if np.count_nonzero(on) < 12:
+        return np.full((h, w), level)
+    A = np.stack([np.ones(np.count_nonzero(on)), xx[on], yy[on]], axis=1)
+    values = win[on].astype(float)
+    coef = np.linalg.lstsq(A, values, rcond=None)[0]
+    residual = values - A @ coef
+    keep = np.abs(residual) <= max(3.0 * 1.4826 * float(np.median(np.abs(residual))), 1.0)
+    if np.count_nonzero(keep) < 12:
+        return np.full((h, w), level)
+    coef = np.linalg.lstsq(A[keep], values[keep], rcond=None)[0]
+    return coef[0] + coef[1] * xx + coef[2] * yy
+
+
+def _marker_centre(grey: NDArray, below: NDArray, ring: NDArray[np.bool_], own: NDArray[np.bool_],
+                   guarded: NDArray[np.bool_], xx: Array, yy: Array, threshold: float,
+                   ) -> tuple[tuple[float, float], float] | None:
+    """The image of a resolved marker's centre (window px) from the coverages of its disc and of its dot.
+
+    ``grey`` the window's grey levels, ``below`` the wall's plane minus them (ring pixels positive), ``ring``
+    the dark component's pixels, ``own`` the pixels it may use. A disc's image centroid is off its centre's
+    image by ≈ k r² (the nearer side images larger); the whole disc's (radius R) and the dot's (ρR) give the
+    centre's: (c_dot − ρ² c_disc) / (1 − ρ²). Coverages, not contrasts: inside the marker a pixel's weight is 1
+    whatever the wall around it, the disc's edge is read against the wall's plane (``below``) only where it
+    meets the wall, and the dot against the ring's own level, so neither a textured wall nor its fitted plane's
+    error inside the marker moves the result. Also the distance between the two centroids (px): a few tenths
+    of k R² for a whole marker, more when something bright lies over it. None if the dot or the ring cannot be
+    measured.
+    """
+    smooth = cv2.blur(grey, (3, 3), borderType=cv2.BORDER_REPLICATE)
+    hole = _brightest_hole(ring, smooth)
+    if hole is None:
+        return None
+    ring_level, dot_level = float(smooth[ring].min()), float(smooth[hole].max())
+    span = below[ring].max()
+    if dot_level - ring_level <= threshold or span <= threshold:
+        return None
+    grow = np.ones((2 * MARKER_EDGE_PX + 1,) * 2, np.uint8)
+    # The dot's blurred edge reaches into the ring's pixels; MARKER_EDGE_PX around the hole is the dot's side. The
+    # disc's edge is what lies within MARKER_EDGE_PX of its half-dark core: a darker stretch of wall that the
+    # component runs into (a shadow, a seam) is not marker.
+    inner = cv2.dilate(hole.astype(np.uint8), grow).astype(bool)
+    marker = cv2.dilate((inner | (ring & (below >= 0.5 * span))).astype(np.uint8), grow).astype(bool)
+    edge = own & marker & (below > threshold)
+    disc = np.where(inner, 1.0, np.where(edge, np.clip(below / span, 0.0, 1.0), 0.0))
+    dot = np.where(inner, np.clip((grey - ring_level) / (dot_level - ring_level), 0.0, 1.0), 0.0)
+    (cu, cv), (du, dv) = _centroid(disc, xx, yy, guarded), _centroid(dot, xx, yy, guarded)
+    rho2 = MARKER_DOT_RATIO**2
+    return ((du - rho2 * cu) / (1.0 - rho2), (dv - rho2 * cv) / (1.0 - rho2)), math.hypot(du - cu, dv - cv)
+
+
+def _brightest_hole(mask: NDArray[np.bool_], smooth: NDArray) -> NDArray[np.bool_] | None:
+    """The hole of ``mask`` (pixels not in it and not connected, 4-neighbours, to the window's border through such
+    pixels) holding the brightest ``smooth`` pixel of all its holes: the marker's dot, not a patch of wall that the
+    dark component happens to encircle. None without a hole."""
+    n, labels = cv2.connectedComponents((~mask).astype(np.uint8), connectivity=4)
+    holes = ~mask & ~np.isin(labels, np.unique(_border(labels)))
+    if not holes.any():
+        return None
+    brightest = np.unravel_index(np.argmax(np.where(holes, smooth, -np.inf)), mask.shape)
+    return labels == labels[brightest]
+
+
 def _refine(
     sub: NDArray[np.float32],
     raw: NDArray[np.float32],
@@ -615,7 +700,14 @@ def _refine(
     win = sub[wy0:wy1, wx0:wx1]
     lab = labels[wy0:wy1, wx0:wx1]
     edge = _border(win)[_border(lab) != GUARD]
-    contrast = polarity * (win - np.median(edge if edge.size else _border(win)))
+    if polarity > 0:
+        contrast = win - np.median(edge if edge.size else _border(win))
+    else:
+        # A marker is printed on the wall: its contrast is taken against the plane of the wall's grey levels
+        # around it. The morphological background under it is a patchwork of the surround's extremes (on a
+        # textured wall it varies across the marker) and moved B's image by 0.2 px at close range.
+        grey = raw[wy0:wy1, wx0:wx1]
+        contrast = -(grey - _border_plane(grey, lab != GUARD, float(np.median(_border(grey)))))
     own = (lab == label) | (lab == 0)
     if polarity > 0:
         # A uniformly bright cue over an uneven surround (an edge, a texture): its coverage of a pixel is
@@ -647,16 +739,14 @@ def _refine(
     fill = float(area / (4.0 * np.pi * np.sqrt(ev[0] * ev[1]))) if ev[0] > 0.0 else np.inf
     ci = min(max(round(cv) - wy0, 0), wy1 - wy0 - 1)
     cj = min(max(round(cu) - wx0, 0), wx1 - wx0 - 1)
-    centre = (cu, cv)
+    centre, eccentricity = (cu, cv), 0.0
     if polarity < 0 and radius >= config.resolved_target_px:
         # A disc's image centroid is off its centre's image by ≈ k r² (the nearer side images larger), so a
         # marker's centroid puts B behind the wall (0.21 mm for 22 mm, both cameras); its annulus and its dot,
         # offset by k R² (1 + ρ²) and k ρ² R², give the centre's image: c_dot − ρ² (c_annulus − c_dot).
-        ring, dot = weights * (contrast > 0.0), weights * (contrast < 0.0)
-        if ring.sum() > 0.0 and dot.sum() > 0.0:
-            (au, av), (du_, dv_) = _centroid(ring, xx, yy, guarded), _centroid(dot, xx, yy, guarded)
-            rho2 = MARKER_DOT_RATIO**2
-            centre = (du_ - rho2 * (au - du_), dv_ - rho2 * (av - dv_))
+        measured = _marker_centre(raw[wy0:wy1, wx0:wx1], contrast, lab == label, own, guarded, xx, yy, threshold)
+        if measured is not None:
+            centre, eccentricity = measured
     ox, oy = region[0], region[1]
     return Blob(
         uv=np.array([centre[0] + ox, centre[1] + oy]),
@@ -669,6 +759,7 @@ def _refine(
         centre_contrast=float(polarity * smooth[ci, cj]),
         box=(ox + bx, oy + by, ox + ex, oy + ey),
         truncated=bx == 0 or by == 0 or ex == w or ey == h,
+        eccentricity_px=eccentricity,
     )
 
 
@@ -684,7 +775,7 @@ def _is_cue(b: Blob, config: DetectorConfig) -> bool:
 
 
 def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: DetectorConfig) -> tuple[int, set[int]]:
-    """Index of the target blob (−1 if none, ambiguous or occluded) and the indices of the bright dots inside any marker.
+    """Index of the target blob (−1 if none, ambiguous or occluded) and the indices of the bright dots inside any dark blob.
 
     A marker: a whole dark blob of at least ``min_contrast``, not too elongated,
     filled like a disc (not a line, a cross or a corner), of at least the least radius,
@@ -692,13 +783,26 @@ def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: Det
     has exactly one dot of the marker's proportions. Without a prediction it must be
     the only one in the frame; with one, the only one within the gate. A resolved one
     whose dot was tested outranks unresolved ones (a small ring of other proportions,
-    whose hole is too small to test, is no rival to a marker that has passed).
+    whose hole is too small to test, is no rival to a marker that has passed), and an
+    unresolved one in which a dot of the marker's proportions is seen outranks those
+    in which none is (a far ring decal with a hole too small to be seen: a rival with
+    which B was never found from the start, at 4.5 px).
     """
     markers, dots, dot_radius = [], set(), {}  # dot_radius: the resolved markers whose dot was tested
+    with_dot = set()  # the candidates, resolved or not, with one dot of the marker's proportions seen inside
     for i, b in enumerate(blobs):
+        if b.polarity > 0:
+            continue
+        # A bright blob at the centre of a dark one is its dot, whether or not the dark one passes for the
+        # marker below (one partly hidden fails its fill test): never a cue.
+        inside = [
+            j
+            for j, d in enumerate(blobs)
+            if d.polarity > 0 and np.linalg.norm(d.uv - b.uv) <= 0.4 * b.radius_px and _contains(b.box, d.box)
+        ]
+        dots.update(inside)
         if (
-            b.polarity > 0
-            or b.truncated
+            b.truncated
             or b.aspect > config.max_target_aspect
             or b.radius_px < config.min_target_radius_px
             or not config.target_fill[0] <= b.fill <= config.target_fill[1]
@@ -706,21 +810,18 @@ def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: Det
             or b.centre_contrast < -config.target_centre_ratio * b.peak
         ):
             continue
-        inside = [
-            j
-            for j, d in enumerate(blobs)
-            if d.polarity > 0 and np.linalg.norm(d.uv - b.uv) <= 0.4 * b.radius_px and _contains(b.box, d.box)
-        ]
-        dots.update(inside)
         lo, hi = config.target_dot_ratio
+        proportioned = len(inside) == 1 and lo <= blobs[inside[0]].radius_px / b.radius_px <= hi
+        if proportioned:
+            with_dot.add(i)
         if b.radius_px < config.resolved_target_px:
             markers.append(i)
-        elif len(inside) == 1 and lo <= blobs[inside[0]].radius_px / b.radius_px <= hi:
+        elif proportioned:
             markers.append(i)
             dot_radius[i] = blobs[inside[0]].radius_px
     if predicted is not None:
         markers = [i for i in markers if np.linalg.norm(blobs[i].uv - predicted) <= config.target_gate_px]
-    markers = [i for i in markers if i in dot_radius] or markers
+    markers = [i for i in markers if i in dot_radius] or [i for i in markers if i in with_dot] or markers
     if len(markers) != 1:
         return -1, dots
     chosen = markers[0]
@@ -742,21 +843,25 @@ def _choose_target(blobs: tuple[Blob, ...], predicted: Array | None, config: Det
         and not (_contains(marker.box, b.box) and b.radius_px <= 0.8 * marker.radius_px)
         for j, b in enumerate(blobs)
     )
-    return (-1 if occluded else chosen), dots
+    lopsided = marker.eccentricity_px > config.max_eccentricity[0] + config.max_eccentricity[1] * marker.radius_px
+    return (-1 if occluded or lopsided else chosen), dots
 
 
-def _assign(blobs: tuple[Blob, ...], candidates: list[int], predicted: Array, gates: Array, gate: float) -> list[int]:
+def _assign(blobs: tuple[Blob, ...], candidates: list[int], predicted: Array, gates: Array, gate: float,
+            radii: Array, size_ratio: float) -> list[int]:
     """Blob index per predicted cue by optimal assignment within each cue's gate; −1 where none or ambiguous.
 
-    Ambiguity is judged at the base ``gate``: a blob within it of two predictions,
-    one of which got no blob, could be either cue and is given to neither.
+    A blob is within a cue's gate if it is near enough and, where the cue's radius ``radii`` is expected, no more
+    than ``size_ratio`` times larger or smaller. Ambiguity is judged at the base ``gate``: a blob within it of
+    two predictions, one of which got no blob, could be either cue and is given to neither.
     """
     out = [-1] * len(predicted)
     if not candidates:
         return out
     uv = np.array([blobs[i].uv for i in candidates])
     dist = np.linalg.norm(predicted[:, None, :] - uv[None, :, :], axis=-1)  # NaN for a cue without prediction
-    inside = dist <= gates[:, None]
+    ratio = np.array([blobs[i].radius_px for i in candidates])[None, :] / radii[:, None]  # NaN: no expectation
+    inside = (dist <= gates[:, None]) & ~((ratio > size_ratio) | (ratio < 1.0 / size_ratio))
     rows, cols = linear_sum_assignment(np.where(inside, dist, 1e6))
     owner = {}
     for r, c in zip(rows, cols, strict=True):

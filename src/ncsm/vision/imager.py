@@ -79,6 +79,7 @@ class _Track:
     uv: np.ndarray  # (M + 1, 2) px: the last detection, or where an unseen feature has coasted to
     velocity: np.ndarray  # (M + 1, 2) px per frame
     age: np.ndarray  # (M + 1,) frames since last detected (0: in the latest frame)
+    radius: np.ndarray | None = None  # (M,) px, each cue's image radius when last seen (NaN: not seen; None: none)
 
 
 class RenderedImager:
@@ -161,7 +162,8 @@ class RenderedImager:
                 )
             track = self._tracks[k]
             pred_cues, gates, pred_target = _predict(track, M, self._tracking)
-            detection = detect(image, M, pred_cues, pred_target, self._config, gates)
+            radii = None if track is None or track.radius is None else track.radius
+            detection = detect(image, M, pred_cues, pred_target, self._config, gates, radii)
             cues_uv = detection.cues_uv
             if self._correct:
                 cues_uv = correct_sphere_offsets(
@@ -197,12 +199,15 @@ def _update(track: _Track | None, detection: Detection, gated: bool, target_gate
 
     Seen features: position = detection, velocity = its step from the previous
     estimate. Unseen cues coast with the mean velocity of the cues seen in this
-    frame (the arm moves them together), or their own if none; an unseen target
-    coasts with its own. Cues associated geometrically (``gated`` False) restart, and
+    and the previous frame (the arm moves them together), or their own if none,
+    and a cue seen again after coasting takes that mean too (its step from where
+    it coasted to is the coasting's error); an unseen target coasts with its own. Cues associated geometrically (``gated`` False) restart, and
     so does a target searched for without a prediction (``target_gated`` False): its
     old estimate had coasted on, and a step from it to a new sighting is no velocity
     (default-sweep trial 100 on the realistic scene took one of 2000 px, and its
-    prediction, and with it the search window, ran off to 1e75 px).
+    prediction, and with it the search window, ran off to 1e75 px). Each cue's
+    radius when last seen is kept: the next sighting must be of a like size
+    (``detect``'s ``cue_radii_px``).
     """
     found = np.vstack([detection.cues_uv, detection.target_uv[None, :]])
     n = len(found)
@@ -217,11 +222,13 @@ def _update(track: _Track | None, detection: Detection, gated: bool, target_gate
     stepped = seen & np.all(np.isfinite(uv), axis=1)
     velocity[stepped] = found[stepped] - uv[stepped]
     velocity[seen & ~stepped] = 0.0
-    cue_steps = stepped[:-1]
+    cue_steps = stepped[:-1] & (age[:-1] == 0)  # seen in consecutive frames: a step, not a coasting error
     if cue_steps.any():
-        velocity[:-1][~seen[:-1]] = velocity[:-1][cue_steps].mean(axis=0)
+        velocity[:-1][~cue_steps] = velocity[:-1][cue_steps].mean(axis=0)
     uv[~seen] += velocity[~seen]
     uv[seen] = found[seen]
     age[seen] = 0
     age[~seen] += 1
-    return _Track(uv=uv, velocity=velocity, age=age)
+    radius = np.full(n - 1, np.nan) if track.radius is None or not gated else track.radius.copy()
+    radius[seen[:-1]] = detection.cues_radius_px[seen[:-1]]
+    return _Track(uv=uv, velocity=velocity, age=age, radius=radius)
