@@ -175,7 +175,7 @@ def test_a_target_found_again_by_search_restarts_its_track():
 
 def blob_at(uv, radius_px: float) -> Blob:
     """A bright cue-like blob at ``uv`` (px) of ``radius_px``."""
-    u, v = (int(round(x)) for x in uv)
+    u, v = (round(float(x)) for x in uv)
     r = int(np.ceil(radius_px))
     return Blob(uv=np.asarray(uv, dtype=float), polarity=1, flux=1e3, peak=100.0, radius_px=radius_px, aspect=1.0,
                 fill=1.0, centre_contrast=100.0, box=(u - r, v - r, u + r + 1, v + r + 1), truncated=False)
@@ -198,7 +198,7 @@ def test_a_cue_seen_again_after_coasting_moves_with_the_others_and_keeps_its_siz
     np.testing.assert_allclose(track.velocity[:3], [[0.0, -9.0]] * 3)  # cue 2's step, for all three
     np.testing.assert_allclose(track.radius, [7.1, 6.6, 6.3])
     predicted, _, _ = _predict(track, 3, Tracking())
-    np.testing.assert_allclose(predicted, seen + [0.0, -9.0])
+    np.testing.assert_allclose(predicted, seen + np.array([0.0, -9.0]))
 
 
 def test_a_blob_of_another_size_is_not_the_cue_it_is_near():

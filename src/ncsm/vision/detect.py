@@ -667,7 +667,7 @@ def _brightest_hole(mask: NDArray[np.bool_], smooth: NDArray) -> NDArray[np.bool
     """The hole of ``mask`` (pixels not in it and not connected, 4-neighbours, to the window's border through such
     pixels) holding the brightest ``smooth`` pixel of all its holes: the marker's dot, not a patch of wall that the
     dark component happens to encircle. None without a hole."""
-    n, labels = cv2.connectedComponents((~mask).astype(np.uint8), connectivity=4)
+    _, labels = cv2.connectedComponents((~mask).astype(np.uint8), connectivity=4)
     holes = ~mask & ~np.isin(labels, np.unique(_border(labels)))
     if not holes.any():
         return None

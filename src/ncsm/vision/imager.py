@@ -201,9 +201,10 @@ def _update(track: _Track | None, detection: Detection, gated: bool, target_gate
     estimate. Unseen cues coast with the mean velocity of the cues seen in this
     and the previous frame (the arm moves them together), or their own if none,
     and a cue seen again after coasting takes that mean too (its step from where
-    it coasted to is the coasting's error); an unseen target coasts with its own. Cues associated geometrically (``gated`` False) restart, and
-    so does a target searched for without a prediction (``target_gated`` False): its
-    old estimate had coasted on, and a step from it to a new sighting is no velocity
+    it coasted to is the coasting's error); an unseen target coasts with its own.
+    Cues associated geometrically (``gated`` False) restart, and so does a target
+    searched for without a prediction (``target_gated`` False): its old estimate
+    had coasted on, and a step from it to a new sighting is no velocity
     (default-sweep trial 100 on the realistic scene took one of 2000 px, and its
     prediction, and with it the search window, ran off to 1e75 px). Each cue's
     radius when last seen is kept: the next sighting must be of a like size
