@@ -33,20 +33,25 @@ Steps (image coordinates (u, v) = (column, row) in px, integers at pixel centres
    background, so an uneven surround does not pull it; |contrast| for a dark
    one, so the marker's bright centre counts too), on the blob's own and on
    unlabelled pixels. The centroid is the w-weighted mean; the weights vanish
-   continuously at the blob's edge (little pixel locking).
+   continuously at the blob's edge (little pixel locking). A resolved marker
+   reports its centre's image from the coverages of its disc and of its dot
+   (``_marker_centre``), against the plane of the wall's grey levels around it.
 5. **Target.** Whole dark blobs of contrast ≥ ``min_contrast``, aspect ≤
    ``max_target_aspect``, filled like a disc (``target_fill``), whose centre is
    brighter than −target_centre_ratio × their darkness and which, once
    resolved (``resolved_target_px``), hold exactly one bright dot of the
    marker's proportions (``target_dot_ratio``). It must be the only one in the
    frame (no prediction) or within ``target_gate_px`` (prediction), where a
-   resolved one with its dot tested outranks unresolved ones: two candidates of
-   the same rank leave the target missing. A marker overlapped by another bright
-   blob of feature size (a cue in front of it) is reported missing.
+   resolved one with its dot tested outranks unresolved ones, and an unresolved
+   one with a dot of those proportions seen outranks those without: two
+   candidates of the same rank leave the target missing. A marker overlapped by
+   another bright blob of feature size (a cue in front of it), or whose dot and
+   disc are not concentric (``max_eccentricity``), is reported missing.
 6. **Cues.** Bright blobs not more elongated than ``max_aspect``, filled like a
-   disc (``min_fill``–``max_fill``), not cut by the frame (or region) edge. With predictions: optimal assignment (Hungarian)
+   disc (``min_fill``–``max_fill``), not cut by the frame (or region) edge, and
+   not at the centre of a dark blob (its dot). With predictions: optimal assignment (Hungarian)
    of blobs to predictions within each cue's gate (``cue_gates_px`` or
-   ``gate_px``); a blob within ``gate_px`` of two predictions, one of which got no
+   ``gate_px``) and of its expected size (``cue_radii_px``); a blob within ``gate_px`` of two predictions, one of which got no
    blob, could be either cue and is given to neither. Without predictions the cues
    lie along the link in a known order, so M blobs are accepted only if they are
    the *only* chain among the candidates: ordered along their principal axis, none
@@ -619,7 +624,7 @@ def _border_plane(win: NDArray, usable: NDArray[np.bool_], level: float) -> NDAr
     values = win[on].astype(float)
     coef = np.linalg.lstsq(A, values, rcond=None)[0]
     residual = values - A @ coef
-    keep = np.abs(residual) <= max(3.0 * 1.4826 * float(np.median(np.abs(residual))), 1.0)
+    keep = np.abs(residual) <= max(3.0 * MAD_SIGMA * float(np.median(np.abs(residual))), 1.0)
     if np.count_nonzero(keep) < 12:
         return np.full((h, w), level)
     coef = np.linalg.lstsq(A[keep], values[keep], rcond=None)[0]
@@ -699,8 +704,8 @@ def _refine(
     wx0, wy0, wx1, wy1 = max(bx - m, 0), max(by - m, 0), min(ex + m, w), min(ey + m, h)
     win = sub[wy0:wy1, wx0:wx1]
     lab = labels[wy0:wy1, wx0:wx1]
-    edge = _border(win)[_border(lab) != GUARD]
     if polarity > 0:
+        edge = _border(win)[_border(lab) != GUARD]
         contrast = win - np.median(edge if edge.size else _border(win))
     else:
         # A marker is printed on the wall: its contrast is taken against the plane of the wall's grey levels
@@ -741,9 +746,7 @@ def _refine(
     cj = min(max(round(cu) - wx0, 0), wx1 - wx0 - 1)
     centre, eccentricity = (cu, cv), 0.0
     if polarity < 0 and radius >= config.resolved_target_px:
-        # A disc's image centroid is off its centre's image by ≈ k r² (the nearer side images larger), so a
-        # marker's centroid puts B behind the wall (0.21 mm for 22 mm, both cameras); its annulus and its dot,
-        # offset by k R² (1 + ρ²) and k ρ² R², give the centre's image: c_dot − ρ² (c_annulus − c_dot).
+        # The marker's centroid would put B behind the wall (0.21 mm for 22 mm, both cameras): its centre's image.
         measured = _marker_centre(raw[wy0:wy1, wx0:wx1], contrast, lab == label, own, guarded, xx, yy, threshold)
         if measured is not None:
             centre, eccentricity = measured
