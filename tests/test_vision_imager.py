@@ -9,7 +9,7 @@ import pytest
 
 from ncsm.geometry import rot_z, world_to_cart
 from ncsm.sensors.camera import project
-from ncsm.vision import RenderedImager, VisionError, draw_detections
+from ncsm.vision import RenderedImager, VisionError, detect, draw_detections, render_frame
 from ncsm.vision.detect import Blob, Detection
 from ncsm.vision.imager import Tracking, _predict, _Track, _update
 from test_vision_scenes import CAMS, LIMITS, SC, V, cues_at
@@ -158,10 +158,8 @@ def test_a_target_found_again_by_search_restarts_its_track():
                      age=np.array([0, tracking.max_coast + 1]))
     _, _, predicted_target = _predict(coasted, 1, tracking)
     assert predicted_target is None  # lost: searched for
-    cue = Blob(uv=np.array([100.0, 100.0]), polarity=1, flux=1e3, peak=100.0, radius_px=5.0, aspect=1.0, fill=1.0,
-               centre_contrast=100.0, box=(95, 95, 106, 106), truncated=False)
     found = Detection(cues_uv=np.array([[100.0, 100.0]]), target_uv=np.array([560.5, 705.5]), cue_blobs=(0,),
-                      target_blob=-1, blobs=(cue,), predicted_cues_uv=np.array([[100.0, 100.0]]),
+                      target_blob=-1, blobs=(blob_at((100.0, 100.0), 5.0),), predicted_cues_uv=np.array([[100.0, 100.0]]),
                       predicted_target_uv=np.full(2, np.nan), noise_sigma=2.0)
     track = _update(coasted, found, True, predicted_target is not None)
     np.testing.assert_array_equal(track.uv[1], [560.5, 705.5])  # a copy of the sighting
@@ -205,8 +203,6 @@ def test_a_blob_of_another_size_is_not_the_cue_it_is_near():
     """Tracked with each cue's expected radius, a fragment of half a cue's size beside its prediction is not that
     cue (it is missing); a blob of its size is, and without expected radii the fragment is taken."""
     cam = CAMS[0]
-    from ncsm.vision import detect, render_frame
-
     P = cues_at(0.4)[:1]
     uv = project(cam, P)[0]
     image = render_frame(cam, P, V.cue_radius, None, None, V.target_radius, V.blur_px, 0.0, np.random.default_rng(0))

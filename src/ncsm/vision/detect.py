@@ -747,7 +747,7 @@ def _refine(
     centre, eccentricity = (cu, cv), 0.0
     if polarity < 0 and radius >= config.resolved_target_px:
         # The marker's centroid would put B behind the wall (0.21 mm for 22 mm, both cameras): its centre's image.
-        measured = _marker_centre(raw[wy0:wy1, wx0:wx1], contrast, lab == label, own, guarded, xx, yy, threshold)
+        measured = _marker_centre(grey, contrast, lab == label, own, guarded, xx, yy, threshold)
         if measured is not None:
             centre, eccentricity = measured
     ox, oy = region[0], region[1]
